@@ -31,6 +31,7 @@ from companion.config import Config
 from companion.estimate.obstacles import ObstacleMap
 from companion.estimate.pose import PoseEstimate, PoseFilter
 from companion.estimate.scan import ObstacleDistanceScan, scan_to_points
+from companion.estimate.seen import SeenSpace
 from companion.geodesy import LocalFrame, yaw_ned_to_enu
 from companion.link.client import (
     AutopilotFound,
@@ -97,6 +98,7 @@ class Companion:
         self.link = AutopilotLink(transport, params=config.link, start_s=start_s)
         self.filter = PoseFilter(config.pose_filter, t0_s=start_s)
         self.obstacle_map = ObstacleMap(config.obstacles)
+        self.seen = SeenSpace(config.seen)
         self.static_backend = StaticPlannerBackend(
             vehicle=config.vehicle,
             planner=config.planner,
@@ -138,7 +140,12 @@ class Companion:
             self._on_event(now_s, event)
         self._fuse(now_s)
         est = self.filter.estimate
-        view = WorldView(t_s=now_s, estimate=est, obstacles=self._obstacles(now_s))
+        view = WorldView(
+            t_s=now_s,
+            estimate=est,
+            obstacles=self._obstacles(now_s),
+            seen=None if self.avoidance is AvoidanceMode.NONE else self.seen,
+        )
         decision = self.supervisor.step(view)
         self._maybe_engage(now_s, est)
         engaged = self.engaged
@@ -199,6 +206,7 @@ class Companion:
             # home moved: the pose filter's frame is another one; start it afresh
             self.filter = PoseFilter(self.config.pose_filter, t0_s=now_s)
             self.obstacle_map = ObstacleMap(self.config.obstacles)
+            self.seen = SeenSpace(self.config.seen)
             self._used_fix = self._used_attitude = None
         self.frame = frame
         route = MissionRoute(waypoints_m=waypoints, widths_m=widths, mission_id=mission.mission_id)
@@ -248,6 +256,7 @@ class Companion:
             frame=scan.frame,
         )
         pts = scan_to_points(s, est.x_m, est.y_m, est.heading_rad)
+        self.seen.add(pts)
         self.obstacle_map.update(
             pts, position_sigma_m=est.position_sigma_m, heading_sigma_rad=est.heading_sigma_rad
         )
@@ -275,15 +284,16 @@ class Companion:
             self.link.arm(now_s)
 
     def _report_stop(self, now_s: float, decision: Decision) -> None:
-        reason = decision.stop_reason
+        reason = decision.stop_reason or decision.warning
         if reason is None:
             self._last_text = ("", -math.inf)
             return
         last, when = self._last_text
         if reason == last and now_s - when < self.config.loop.statustext_period_s:
             return
-        if reason != last or decision.alarm:
-            severity = mavlink.MAV_SEVERITY_WARNING if decision.alarm else mavlink.MAV_SEVERITY_INFO
+        if reason != last or decision.alarm or decision.warning:
+            loud = decision.alarm or decision.warning is not None
+            severity = mavlink.MAV_SEVERITY_WARNING if loud else mavlink.MAV_SEVERITY_INFO
             self._say(now_s, f"companion: {reason}", severity)
         self._last_text = (reason, now_s)
 

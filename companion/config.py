@@ -22,6 +22,7 @@ Absent tables take their defaults. Example::
     [link]                    # companion.link.client.LinkParams
     [estimator]               # companion.estimate.pose.PoseFilterParams
     [obstacles]               # companion.estimate.obstacles.ObstacleMapParams
+    [seen]                    # companion.estimate.seen.SeenSpaceParams (sensing horizon)
     [supervisor]              # companion.supervisor.SupervisorParams
     [progress]                # companion.control.progress.ProgressParams
 
@@ -40,6 +41,7 @@ from companion.control.progress import ProgressParams
 from companion.control.pure_pursuit import PurePursuitParams
 from companion.estimate.obstacles import ObstacleMapParams
 from companion.estimate.pose import PoseFilterParams
+from companion.estimate.seen import SeenSpaceParams
 from companion.link.client import LinkParams
 from companion.plan.params import PlannerParams
 from companion.scenario import VehicleSpec
@@ -93,6 +95,7 @@ class Config:
         None, doc="pose filter; default: lags and acceleration limit from the vehicle"
     )
     obstacles: ObstacleMapParams = dataclasses.field(default_factory=ObstacleMapParams)
+    seen: SeenSpaceParams = dataclasses.field(default_factory=SeenSpaceParams)
     supervisor: SupervisorParams = dataclasses.field(default_factory=SupervisorParams)
     link: LinkParams = dataclasses.field(default_factory=LinkParams)
     loop: LoopParams = dataclasses.field(default_factory=LoopParams)

@@ -88,6 +88,7 @@ def run_simulation(
     settle_s: float = 1.0,
     seed: int | None = None,
     loss: float = 0.0,
+    inject=None,
 ) -> SimulationResult:
     """Run ``scenario`` to the goal (or the time limit) with the companion driving.
 
@@ -112,6 +113,9 @@ def run_simulation(
         Keep running this long after the goal is reached (the stop).
     seed, loss
         Passed to the simulator (``loss`` on the companion's link).
+    inject : callable, optional
+        Called with the :class:`~companion.app.Companion` before the run starts:
+        fault injection for tests (replace a stage with one that fails).
     """
     config = config.with_vehicle(scenario.vehicle)
     sim = Simulator(
@@ -121,6 +125,8 @@ def run_simulation(
     mine, theirs = pipe("companion")
     sim.add_endpoint("companion", theirs, loss=loss)
     app = Companion(mine, config=config, avoidance=avoidance, engage=True, start_s=0.0)
+    if inject is not None:
+        inject(app)
 
     control_dt = 1.0 / config.loop.rate_hz
     steps_per_control = max(1, round(control_dt / physics_dt_s))
@@ -177,6 +183,7 @@ def run_simulation(
         "path_length_m": truth_report["distance_driven_m"],
         "replans": backend.replans,
         "plans": len(backend.plans),
+        **{k: int(v) for k, v in backend.counters.items()},
         "cross_track_rms_m": _rms(xtrack2),
         "position_error_rms_m": _rms(est_err2),
         "raw_position_error_rms_m": truth_report["published_position_error_rms_m"],

@@ -25,12 +25,26 @@ from typing import Protocol
 
 import numpy as np
 
+from companion.control.braking import (
+    braking_arcs,
+    clearance_m,
+    first_blocked_m,
+    stoppable_speed_m_s,
+    stopping_distance_m,
+)
 from companion.control.progress import ProgressParams
 from companion.control.pure_pursuit import PathTracker, PurePursuitParams
 from companion.estimate.obstacles import TrackedObstacle
 from companion.estimate.pose import PoseEstimate
+from companion.estimate.seen import SeenSpace
 from companion.plan.params import PlannerParams
-from companion.plan.planner import PlanRequest, PlanResult, path_blocked, plan_path, replan_path
+from companion.plan.planner import (
+    PlanRequest,
+    PlanResult,
+    blocking_obstacles,
+    plan_path,
+    replan_path,
+)
 from companion.plan.types import Circle, Limits, Pose
 from companion.scenario import VehicleSpec
 from companion.settings import param
@@ -87,6 +101,50 @@ class SupervisorParams:
         unit="m",
         gt=0,
     )
+    obstacle_sigma_factor: float = param(
+        1.0,
+        doc="plan around each track's radius plus this many 1-sigma of its radius estimate "
+        "(an obstacle seen by few rays grows as more of it is seen)",
+        ge=0,
+        le=5,
+    )
+    stop_margin_m: float = param(
+        1.0,
+        doc="the speed can always stop this far short of the first point not known free",
+        unit="m",
+        ge=0,
+    )
+    creep_speed_m_s: float = param(
+        0.3,
+        doc="below this speed a stop is at rest (speed 0, yaw rate 0), and a capped speed "
+        "this low is 0 (no creeping towards what is not known free)",
+        unit="m/s",
+        gt=0,
+    )
+    braking_arcs: int = param(
+        9,
+        doc="constant-curvature braking arcs compared when the path cannot be braked along",
+        ge=1,
+        le=101,
+    )
+    drivable_tolerance_m_s: float = param(
+        0.5,
+        doc="a new path whose profile starts this much below the vehicle's speed asks for "
+        "more braking than it has; it is not taken while the current path is clear",
+        unit="m/s",
+        gt=0,
+    )
+    undrivable_retry_s: float = param(
+        0.2,
+        doc="after refusing a path not drivable from the current speed, plan again this soon",
+        unit="s",
+        gt=0,
+    )
+    sensing_horizon: bool = param(
+        True,
+        doc="cap the speed so it stops before path not yet seen free by the range sensor "
+        "(range, field of view, occlusion)",
+    )
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True, eq=False)
@@ -106,6 +164,7 @@ class WorldView:
     t_s: float
     estimate: PoseEstimate
     obstacles: tuple[TrackedObstacle, ...] = ()
+    seen: SeenSpace | None = None
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -115,7 +174,9 @@ class Decision:
     ``stop_reason`` is None while driving. ``done`` marks the stop at the goal
     (not a failure); ``alarm`` a stop for a problem (no path, an untrustworthy
     estimate, a failed backend) rather than an expected wait (no mission yet).
-    ``replanned`` is True on the step a new path was adopted.
+    ``replanned`` is True on the step a new path was adopted. ``warning`` says
+    why the vehicle drives degraded (a failed replan, the current path kept
+    because it is still clear).
     """
 
     t_s: float
@@ -126,6 +187,7 @@ class Decision:
     done: bool = False
     alarm: bool = False
     replanned: bool = False
+    warning: str | None = None
     plan_version: int = 0
     cross_track_m: float = math.nan
     s_m: float = math.nan
@@ -207,6 +269,12 @@ class StaticPlannerBackend:
         self._unchanged_pair: tuple = (None, None)  # (circles, planned) found unchanged
         self._circle_of: dict = {}  # id(obstacle) -> (obstacle, its circle)
         self._than_ids: tuple = (None, set())  # a circle set and the ids of its circles
+        self._seen_track_ids: tuple[int, ...] = ()
+        self._planned_track_ids: frozenset[int] = frozenset()
+        self._stopping = False
+        self._held = False  # at rest, held by the free distance ahead
+        self._next_try_s = -math.inf
+        self.counters = dict.fromkeys(COUNTERS, 0)
 
     @property
     def replans(self) -> int:
@@ -222,6 +290,8 @@ class StaticPlannerBackend:
         self._failure = None
         self._last_attempt_s = -math.inf
         self._failed_obstacles = None
+        self._stopping = False
+        self._next_try_s = -math.inf
 
     def wants_control(self, view: WorldView) -> bool:
         return True
@@ -231,15 +301,21 @@ class StaticPlannerBackend:
             return ()
         if view.obstacles is not self._seen_obstacles:
             # an obstacle the map reports as the same object keeps its circle
+            # planned with its radius plus its uncertainty (so that a refit rarely blocks)
+            f = self.params.obstacle_sigma_factor
             before, now, out = self._circle_of, {}, []
             for o in view.obstacles:
                 hit = before.get(id(o))
-                c = hit[1] if hit is not None and hit[0] is o else Circle(o.center_m, o.radius_m)
+                if hit is not None and hit[0] is o:
+                    c = hit[1]
+                else:
+                    c = Circle(o.center_m, o.radius_m + f * max(o.radius_sigma_m, 0.0))
                 now[id(o)] = (o, c)
                 out.append(c)
             self._circle_of = now
             self._seen_obstacles = view.obstacles
             self._seen_circles = tuple(out)
+            self._seen_track_ids = tuple(o.track_id for o in view.obstacles)
         return self._seen_circles
 
     def _changed(self, circles: tuple[Circle, ...], than: tuple[Circle, ...]) -> bool:
@@ -291,40 +367,274 @@ class StaticPlannerBackend:
         circles = self._circles(view)
         cmd = None
         why = self._blocked_reason(circles)
-        if why is None:
+        if self.tracker is not None:
             cmd = self.tracker.step(est.x_m, est.y_m, est.heading_rad, est.speed_m_s)
-            if abs(cmd.cross_track_m) > self.params.replan_cross_track_m and (
-                self.avoidance is not AvoidanceMode.NONE
+            if (
+                why is None
+                and abs(cmd.cross_track_m) > self.params.replan_cross_track_m
+                and self.avoidance is not AvoidanceMode.NONE
             ):
                 why = f"{abs(cmd.cross_track_m):.1f} m off the path"
+        if (
+            why is None
+            and self._held
+            and t - self._last_attempt_s >= self.params.retry_period_s
+            and self.avoidance is not AvoidanceMode.NONE
+        ):
+            why = "held short of what is not known free"  # a new path may see round it
         replanned = False
-        if why is not None:
-            if self._should_try(t, circles):
-                self._last_attempt_s = t
-                replanned = self._adopt(t, self._plan(view, circles), circles)
-            if self.tracker is None:
-                self._speed_cmd, self._speed_t = 0.0, t  # a hard stop: brake now
-                return _stop(
-                    t,
-                    self.name,
-                    self._failure or why,
-                    alarm=self._failure is not None,
-                    plan_version=self.plan_version,
-                )
-            if replanned or cmd is None:
+        if why is not None and t >= self._next_try_s and self._should_try(t, circles):
+            self._last_attempt_s = t
+            result = self._plan(view, circles)
+            if (
+                result.ok
+                and cmd is not None
+                and not self._drivable(result, est)
+                and self._usable(view, cmd.s_m)
+            ):
+                # the new path asks for more braking than the vehicle has (a switch
+                # of sides at speed): keep the current one while it is clear
+                self.counters["undrivable_plans"] += 1
+                self._next_try_s = t + self.params.undrivable_retry_s
+                result = None
+            if result is not None:
+                replanned = self._adopt(t, result, circles)
+            if replanned:
                 cmd = self.tracker.step(est.x_m, est.y_m, est.heading_rad, est.speed_m_s)
+        if self.tracker is None:
+            # never had a path on this mission: brake (steering the best arc while moving)
+            return self.brake(
+                view, self._failure or why or "planning", alarm=self._failure is not None
+            )
         if cmd.arrived:
             return self._arrive(t, est)
+        return self._drive(view, cmd, replanned)
+
+    def _drivable(self, result: PlanResult, est: PoseEstimate) -> bool:
+        """Can the vehicle, at its speed now, follow ``result``'s profile from its start?
+
+        The velocity profile starts at the vehicle's speed when the limits allow it,
+        and lower when a curve ahead is too close to brake for at at_max (see
+        :func:`companion.plan.velocity.velocity_profile`): then the path is not
+        drivable from here.
+        """
+        traj = result.trajectory
+        if traj.speed_m_s.size == 0:
+            return False
+        v0 = min(max(est.speed_m_s, 0.0), self.limits.max_speed_m_s)
+        return float(traj.speed_m_s[0]) >= v0 - self.params.drivable_tolerance_m_s
+
+    def _usable(self, view: WorldView, s_m: float) -> bool:
+        """Can the vehicle still stop on the current path before anything not known free?"""
+        v_now = max(view.estimate.speed_m_s, 0.0)
+        at = self.limits.max_tangential_accel_m_s2
+        lag = self.vehicle.speed_time_constant_s
+        room = self._free_ahead(view, s_m) - self._stop_short_m
+        return room >= stopping_distance_m(v_now, at, lag)
+
+    def _drive(self, view: WorldView, cmd, replanned: bool) -> Decision:
+        """Follow the current path at a speed that can stop before anything not known free.
+
+        The free distance ahead ends at the first sample of the remaining path that
+        lies in a grown obstacle or (with a sensor) outside the space seen free. When
+        the vehicle can still stop within it, it follows the path at the capped
+        speed; a failed replan keeps such a path (DESIGN.md, "a failed replan never
+        drops a path that is still clear"). When it cannot, the path is no longer
+        usable: it brakes on the braking arc (or the path) of largest clearance.
+        """
+        t, est = view.t_s, view.estimate
+        sp = self.params
+        v_now = max(est.speed_m_s, 0.0)
+        at = self.limits.max_tangential_accel_m_s2
+        lag = self.vehicle.speed_time_constant_s
+        free_m = self._free_ahead(view, cmd.s_m)
+        room = free_m - self._stop_short_m
+        cap = (
+            stoppable_speed_m_s(room, at, lag)
+            if self.avoidance is not AvoidanceMode.NONE
+            else math.inf
+        )
+        capped = cap < cmd.speed_m_s
+        speed = min(cmd.speed_m_s, cap)
+        if speed < sp.creep_speed_m_s and capped:
+            speed = 0.0  # no creeping up to what is not known free
+        self._held = speed == 0.0 and capped and v_now < sp.creep_speed_m_s
+        failure = self._failure
+        usable = room >= stopping_distance_m(v_now, at, lag) or v_now < sp.creep_speed_m_s
+        if not usable:
+            why = failure or (
+                "the path ahead is not known free "
+                f"({max(free_m, 0.0):.1f} m, stopping takes {stopping_distance_m(v_now, at, lag):.1f} m)"
+            )
+            return self.brake(view, why, alarm=failure is not None)
+        if self._stopping and capped and not replanned:
+            # a stop in progress: the speed follows the stoppable curve down, never back up
+            speed = min(speed, self._speed_cmd)
+        else:
+            self._stopping = False
+        stop_reason = warning = None
+        if failure is not None:
+            text = f"{failure}; keeping the current path (clear for {min(free_m, 1e4):.0f} m)"
+            if capped:
+                stop_reason = text  # the failure is what slows it down
+            else:
+                warning = text
+            self.counters["kept_path_steps"] += 1
+        elif capped and math.isfinite(free_m):
+            self.counters["horizon_capped_steps"] += 1
         return Decision(
             t_s=t,
-            speed_m_s=self._shape(t, cmd.speed_m_s, est),
+            speed_m_s=self._shape(t, speed, est),
             yaw_rate_rad_s=cmd.yaw_rate_rad_s,
             backend=self.name,
+            stop_reason=stop_reason,
+            alarm=stop_reason is not None,
+            warning=warning,
             replanned=replanned,
             plan_version=self.plan_version,
             cross_track_m=cmd.cross_track_m,
             s_m=cmd.s_m,
         )
+
+    @property
+    def _stop_short_m(self) -> float:
+        """How far short of the first point not known free the reference point stops, m.
+
+        The margin, plus the body's nose beyond the disc of half its width that the
+        planner grows obstacles by (a vehicle stopping head-on has its front half a
+        length ahead of its reference point).
+        """
+        v = self.vehicle
+        return self.params.stop_margin_m + max(0.0, 0.5 * (v.length_m - v.width_m))
+
+    def _free_ahead(self, view: WorldView, s_m: float) -> float:
+        """Arc length from ``s_m`` to the first point of the path not known free, m."""
+        if self.avoidance is AvoidanceMode.NONE or self.result is None:
+            return math.inf
+        traj = self.result.trajectory
+        v_top = max(self.limits.max_speed_m_s, view.estimate.speed_m_s)
+        at = self.limits.max_tangential_accel_m_s2
+        window = stopping_distance_m(v_top, at, self.vehicle.speed_time_constant_s)
+        window += 2.0 * self._stop_short_m
+        k0 = max(0, int(np.searchsorted(traj.s_m, s_m, side="right")) - 1)
+        k1 = int(np.searchsorted(traj.s_m, s_m + window, side="right")) + 1
+        s, xy = traj.s_m[k0:k1], traj.xy_m[k0:k1]
+        if s.size == 0:
+            return math.inf
+        # an obstacle that moved or grew by less than the replan tolerance does not
+        # trigger a replan, so it does not block here either (the margin covers it)
+        grow = self.result.request.grow_m - self.params.obstacle_change_m
+        circles = self._seen_circles
+        obs = (
+            np.array([[c.center_m[0], c.center_m[1], c.radius_m + grow] for c in circles], float)
+            if circles
+            else None
+        )
+        seen = None
+        space = view.seen
+        if space is not None and self.params.sensing_horizon:
+            seen = space.seen(xy, t_s=view.t_s)
+        free = first_blocked_m(s, xy, obstacles_m=obs, seen=seen)
+        if not math.isfinite(free):
+            # known free over the whole window (longer than any stopping distance); a
+            # window that reaches the path's end (the goal) is free for good
+            return math.inf if s[-1] >= traj.s_m[-1] else float(s[-1]) - s_m
+        return free + float(s[0]) - s_m
+
+    def brake(self, view: WorldView, reason: str, *, alarm: bool = True) -> Decision:
+        """A stop that keeps steering (DESIGN.md, "Safety invariants").
+
+        The speed ramps down at the braking limit: each command is the vehicle's
+        speed less ``at_max x max(tau, dt)``, which a first-order speed lag ``tau``
+        turns into a deceleration of ``at_max``. The yaw rate follows whichever of
+        the last path (pure pursuit on it) and a small set of constant-curvature
+        braking arcs keeps the body farthest from the obstacles and the corridor's
+        edges over the stopping distance; the path wins ties. At rest it is a plain
+        stop (speed 0, yaw rate 0).
+        """
+        t, est = view.t_s, view.estimate
+        v_now = max(est.speed_m_s, 0.0)
+        at = self.limits.max_tangential_accel_m_s2
+        lag = self.vehicle.speed_time_constant_s
+        # the control period (a long gap since the last command is no period)
+        dt = min(max(t - self._speed_t, 0.0), 0.25) if math.isfinite(self._speed_t) else 0.0
+        speed = max(0.0, v_now - at * max(lag, dt))
+        if self._stopping and math.isfinite(self._speed_t):
+            # during a stop, never above the last command less a step of at_max (robust
+            # to an estimate of the speed that lags the vehicle's)
+            speed = max(0.0, min(speed, self._speed_cmd - at * dt))
+        self._speed_cmd, self._speed_t = speed, t
+        if v_now < self.params.creep_speed_m_s:
+            return _stop(t, self.name, reason, alarm=alarm, plan_version=self.plan_version)
+        if not self._stopping:
+            self.counters["stops_while_moving"] += 1
+        self._stopping = True
+        yaw = self._braking_yaw_rate(view, v_now)
+        return Decision(
+            t_s=t,
+            speed_m_s=speed,
+            yaw_rate_rad_s=yaw,
+            backend=self.name,
+            stop_reason=reason,
+            alarm=alarm,
+            plan_version=self.plan_version,
+        )
+
+    def _braking_yaw_rate(self, view: WorldView, v_now: float) -> float:
+        est = view.estimate
+        at = self.limits.max_tangential_accel_m_s2
+        lag = self.vehicle.speed_time_constant_s
+        half = 0.5 * self.vehicle.width_m
+        obs = np.array(
+            [[c.center_m[0], c.center_m[1], c.radius_m] for c in self._seen_circles], float
+        ).reshape(-1, 3)
+        region = None
+        if self.result is not None and self.result.checker is not None:
+            region = self.result.checker.region
+        slack = self.planner.safety_margin_m
+        path_cmd = None
+        path_clear = -math.inf
+        if self.tracker is not None and self.result is not None:
+            path_cmd = self.tracker.step(est.x_m, est.y_m, est.heading_rad, est.speed_m_s)
+            traj = self.result.trajectory
+            d_stop = stopping_distance_m(v_now, at, lag)
+            s0 = path_cmd.s_m
+            k0 = max(0, int(np.searchsorted(traj.s_m, s0, side="right")) - 1)
+            k1 = int(np.searchsorted(traj.s_m, s0 + d_stop, side="right")) + 1
+            pts = traj.xy_m[k0:k1]
+            if pts.shape[0] and not path_cmd.arrived:
+                pts = np.vstack([[est.x_m, est.y_m], pts])[None]
+                path_clear = float(
+                    clearance_m(
+                        pts,
+                        obstacles_m=obs,
+                        body_radius_m=half,
+                        region=region,
+                        region_slack_m=slack,
+                    )[0]
+                )
+        arcs = braking_arcs(
+            x_m=est.x_m,
+            y_m=est.y_m,
+            heading_rad=est.heading_rad,
+            speed_m_s=v_now,
+            decel_m_s2=at,
+            lag_s=lag,
+            max_yaw_rate_rad_s=self.pursuit.max_yaw_rate_rad_s,
+            max_radial_accel_m_s2=self.limits.max_radial_accel_m_s2,
+            obstacles_m=obs,
+            body_radius_m=half,
+            region=region,
+            region_slack_m=slack,
+            n_arcs=self.params.braking_arcs,
+        )
+        best = arcs[0]
+        if path_cmd is not None and path_clear >= min(best.clearance_m, 1e6) - 0.05:
+            return path_cmd.yaw_rate_rad_s
+        self.counters["braking_arc_steps"] += 1
+        w = best.curvature_1_m * v_now
+        w_max = self.pursuit.max_yaw_rate_rad_s
+        return float(max(-w_max, min(w_max, w)))
 
     def _shape(self, t: float, speed_m_s: float, est: PoseEstimate) -> float:
         """The speed command, kept within what the vehicle may do (paper eq. 2).
@@ -381,12 +691,16 @@ class StaticPlannerBackend:
             self.plan_version += 1
             self.plans.append((t, result))
             self._planned_obstacles = circles
+            self._planned_track_ids = frozenset(self._seen_track_ids)
             self._failure = None
             self._failed_obstacles = None
+            self._stopping = False
             return True
+        # keep the current path: _drive follows it while it can still stop before
+        # anything not known free, and brakes along it (or on a braking arc) when not
+        self.counters["failed_replans"] += 1
         self._failure = f"no feasible path: {result.reason}"
         self._failed_obstacles = circles
-        self.tracker = None
         return False
 
     def _blocked_reason(self, circles: tuple[Circle, ...]) -> str | None:
@@ -395,19 +709,38 @@ class StaticPlannerBackend:
             return self._failure or "planning"
         if self.avoidance is AvoidanceMode.NONE:
             return None
+        if self._failure is not None:
+            return self._failure  # a kept path after a failed replan: keep retrying
         planned = self._planned_obstacles
         if self._unchanged_pair[0] is circles and self._unchanged_pair[1] is planned:
             return None  # the same comparison as in the last step
         if self._changed(circles, planned):
             prog = self.tracker.last_progress
             s = prog.s_m if prog is not None else 0.0
-            if path_blocked(self.result, circles, from_s_m=s):
+            hit = blocking_obstacles(self.result, circles, from_s_m=s)
+            if hit:
+                ids = self._seen_track_ids if circles is self._seen_circles else ()
+                if any(i < len(ids) and ids[i] in self._planned_track_ids for i in hit):
+                    # an obstacle planned around grew or moved onto the path (a refit)
+                    self.counters["refit_blocks"] += 1
                 return "an obstacle blocks the path"
             # seen, and clear of the path: keep tracking it (paper Sec. 2.4)
             self._planned_obstacles = circles
         else:
             self._unchanged_pair = (circles, planned)
         return None
+
+
+# What the static backend counts over a mission (reports and benchmarks).
+COUNTERS = (
+    "failed_replans",  # plan attempts that found no path
+    "refit_blocks",  # times a track already planned around blocked the path after a refit
+    "stops_while_moving",  # stops begun while the vehicle moved
+    "braking_arc_steps",  # stop steps steered by a braking arc rather than the path
+    "kept_path_steps",  # steps driven on a path kept after a failed replan
+    "undrivable_plans",  # new paths refused: not drivable from the speed now, current clear
+    "horizon_capped_steps",  # steps whose speed was capped by the free distance ahead
+)
 
 
 class Supervisor:
@@ -444,12 +777,10 @@ class Supervisor:
         if not est.initialized:
             return _stop(t, "supervisor", "waiting for a position and heading estimate")
         if not est.is_trustworthy(p.max_position_sigma_m, p.max_position_age_s):
-            return _stop(
-                t,
-                "supervisor",
+            return self._safe_stop(
+                view,
                 f"position estimate not trustworthy (1-sigma {est.position_sigma_m:.1f} m, "
                 f"last fix {est.position_age_s:.1f} s ago)",
-                alarm=True,
             )
         for backend in self.backends:
             try:
@@ -458,7 +789,25 @@ class Supervisor:
                 decision = backend.step(view)
             except Exception as exc:  # noqa: BLE001 - any backend failure stops the vehicle
                 self.last_error = f"{backend.name} failed: {type(exc).__name__}: {exc}"
-                return _stop(t, "supervisor", self.last_error, alarm=True)
+                return self._safe_stop(view, self.last_error)
             self.active = backend.name
             return decision
-        return _stop(t, "supervisor", "no backend wants control")
+        return self._safe_stop(view, "no backend wants control")
+
+    def _safe_stop(self, view: WorldView, reason: str) -> Decision:
+        """Stop with an alarm, braking while steering along the last path if a backend can.
+
+        The last backend with a ``brake`` method (the static planner) brakes along
+        its path or on the clearest braking arc; if that fails too, a plain stop.
+        """
+        for backend in reversed(self.backends):
+            brake = getattr(backend, "brake", None)
+            if brake is None:
+                continue
+            try:
+                d = brake(view, reason, alarm=True)
+            except Exception as exc:  # noqa: BLE001 - the last resort is a plain stop
+                self.last_error = f"{reason}; braking failed: {type(exc).__name__}: {exc}"
+                break
+            return dataclasses.replace(d, backend="supervisor")
+        return _stop(view.t_s, "supervisor", reason, alarm=True)

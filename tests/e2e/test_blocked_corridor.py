@@ -45,6 +45,13 @@ def test_blocked_corridor_stops_reports_and_retries():
     assert any("no feasible path" in t for t in texts), texts
     # it keeps trying: several planning attempts while stopped (retry period 1 s)
     stops = [d for _, d, _ in rig.decisions if d.stop_reason and "no feasible" in d.stop_reason]
-    assert len(stops) > 20 and all(d.alarm and d.speed_m_s == 0.0 for d in stops)
+    assert len(stops) > 20 and all(d.alarm for d in stops)
+    # the stop brakes (steering) from speed: the speed commanded never rises during it,
+    # and ends at zero
+    speeds = [d.speed_m_s for d in stops]
+    assert all(b <= a + 1e-9 for a, b in zip(speeds, speeds[1:], strict=False)), speeds
+    assert speeds[-1] == 0.0
+    # and it stopped short of the wall with room to spare (its body, not only its centre)
+    assert rep["min_clearance_m"] > 0.0
     attempts = rig.app.static_backend._last_attempt_s
     assert attempts > stops[0].t_s + 5.0  # still attempting long after the first failure
