@@ -140,6 +140,8 @@ class Companion:
         est = self.filter.estimate
         view = WorldView(t_s=now_s, estimate=est, obstacles=self._obstacles(now_s))
         decision = self.supervisor.step(view)
+        if decision.replanned:
+            self._report_plan(now_s)
         self._maybe_engage(now_s, est)
         engaged = self.engaged
         if engaged:
@@ -286,6 +288,13 @@ class Companion:
             severity = mavlink.MAV_SEVERITY_WARNING if decision.alarm else mavlink.MAV_SEVERITY_INFO
             self._say(now_s, f"companion: {reason}", severity)
         self._last_text = (reason, now_s)
+
+    def _report_plan(self, now_s: float) -> None:
+        """A new plan that leads back into free space (an escape) is said, once."""
+        result = self.static_backend.result
+        if result is not None and result.lead_in_m > 0.0:
+            for note in result.notes:
+                self._say(now_s, f"companion: {note}", mavlink.MAV_SEVERITY_NOTICE)
 
     def _say(self, now_s: float, text: str, severity: int) -> None:
         # MAVLink severities count down: EMERGENCY 0 ... WARNING 4, NOTICE 5, INFO 6

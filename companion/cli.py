@@ -155,8 +155,7 @@ def load_plan_request(args: argparse.Namespace):
         goal_speed = scenario.mission.goal_speed_m_s
         if len(waypoints) >= 2:
             start = Pose(
-                float(waypoints[0][0]),
-                float(waypoints[0][1]),
+                *scenario.mission.start_xy_m,
                 scenario.mission.start_heading_enu_rad,
                 0.0,
             )

@@ -20,7 +20,7 @@ Example::
     [mission]
     waypoints_m = [[0, 0], [120, 0], [180, 90], [300, 90]]
     widths_m = [20, 16, 24]
-    start_heading_deg = 90
+    start_heading_deg = 90      # optional; start_m = [x, y] (optional) starts off the route
     [vehicle]
     width_m = 2.0
     max_speed_m_s = 10
@@ -96,6 +96,12 @@ class MissionSpec:
     widths_m: tuple[float, ...] = param(
         doc="full corridor width of each leg (one fewer than waypoints)", unit="m", gt=0
     )
+    start_m: tuple[float, float] | None = param(
+        None,
+        doc="where the vehicle starts [east, north] (e.g. off the route, after a manual "
+        "drive); default the first waypoint, which stays the home position",
+        unit="m",
+    )
     start_heading_deg: float | None = param(
         None,
         doc="initial compass heading (0 north, 90 east); default along the first leg",
@@ -120,6 +126,12 @@ class MissionSpec:
             )
         # Repeated waypoints are merged by the planner (companion.plan); a mission
         # whose waypoints collapse to fewer than two is refused there, with a reason.
+
+    @property
+    def start_xy_m(self) -> tuple[float, float]:
+        """Where the vehicle starts: ``start_m``, else the first waypoint."""
+        x, y = self.start_m if self.start_m is not None else self.waypoints_m[0]
+        return (float(x), float(y))
 
     @property
     def start_heading_enu_rad(self) -> float:

@@ -75,7 +75,8 @@ API
 Frames: the truth is ENU (x east, y north, heading from east CCW) in the
 scenario's local frame; MAVLink carries NED and compass angles as ArduPilot
 does; LOCAL_POSITION_NED and LOCAL_NED setpoints are relative to the EKF
-origin, which is home = the scenario's first waypoint.
+origin, which is home = the scenario's first waypoint. The vehicle starts there too,
+or at the mission's ``start_m`` when the scenario gives one (home stays put).
 """
 
 from .options import DEFAULT_RATES_HZ, Mode, SimOptions

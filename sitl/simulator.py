@@ -168,10 +168,11 @@ class Simulator:
         self.origin_geo = self.home
 
         v = scenario.vehicle
+        start = scenario.mission.start_xy_m  # the first waypoint unless the scenario says
         self.vehicle = VehicleModel(
             v,
-            x_m=self.home_enu_m[0],
-            y_m=self.home_enu_m[1],
+            x_m=start[0],
+            y_m=start[1],
             heading_rad=scenario.mission.start_heading_enu_rad,
             max_steer_angle_rad=opts.max_steer_angle_rad,
         )

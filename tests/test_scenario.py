@@ -57,6 +57,18 @@ def test_fig20_fields():
     assert s.mission.start_heading_enu_rad == pytest.approx(0.0)
 
 
+def test_start_defaults_to_the_first_waypoint_or_takes_start_m():
+    s = load_scenario(FIG20)
+    assert s.mission.start_m is None
+    assert s.mission.start_xy_m == (0.0, 0.0)  # waypoints_m[0]
+    d = copy.deepcopy(_fig20())
+    d["mission"]["start_m"] = [30, 14.5]
+    off = parse_scenario(d)
+    assert off.mission.start_m == (30.0, 14.5) and off.mission.start_xy_m == (30.0, 14.5)
+    # the heading still defaults along the first leg (here given: compass 90 = ENU 0)
+    assert off.mission.start_heading_enu_rad == pytest.approx(0.0)
+
+
 def test_obstacle_motion_closed_form():
     s = load_scenario(FIG20)
     lin, circ = s.obstacles[2], s.obstacles[3]
@@ -89,6 +101,9 @@ BAD = [
     (lambda d: d["sensor"].update(fov_deg=400), "sensor.fov_deg", "<= 360"),
     (lambda d: d["origin"].update(lat_deg=95), "origin.lat_deg", "<= 90"),
     (lambda d: d["mission"].update(waypoints_m=[[0, 0], [1]], widths_m=[2]), "waypoints_m[1]", "2"),
+    (lambda d: d["mission"].update(start_m=[1.0]), "mission.start_m", "2 elements"),
+    (lambda d: d["mission"].update(start_m=[0, math.inf]), "mission.start_m[1]", "finite"),
+    (lambda d: d["mission"].update(start_m="here"), "mission.start_m", "array"),
 ]
 
 

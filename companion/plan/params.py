@@ -93,6 +93,16 @@ class PlannerParams:
         unit="m",
         ge=0,
     )
+    escape_max_m: float = param(
+        30.0,
+        doc="longest lead-in from a start in an obstacle's margin or outside the shrunk corridor "
+        "back to free space (0: such a start is refused)",
+        unit="m",
+        ge=0,
+    )
+    escape_speed_m_s: float = param(
+        2.0, doc="speed limit on that lead-in, until the vehicle is in free space", unit="m/s", gt=0
+    )
     smoothing_allocation: SmoothingAllocation = param(
         SmoothingAllocation.HALF,
         doc="how corners share a leg: half (as the DP assumes) or reuse (what is left unused)",

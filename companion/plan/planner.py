@@ -18,6 +18,13 @@ Obstacles arrive as they are (``Circle``) and are grown here by half the vehicle
 plus the safety margin, the same amount the corridor is shrunk by, so the vehicle's
 body, not only its centre, stays in bounds.
 
+A start that is not free (inside a grown obstacle, or outside S by more than
+``start_snap_m``) with its bare body clear is escaped from (:func:`_escape`,
+:mod:`companion.plan.escape`): the pipeline runs from the free point q at the end of a
+drivable lead-in, and the lead-in (checked against the bare body only, its speed capped
+at ``escape_speed_m_s``) is put in front of the trajectory. A free start never takes
+this branch: its plan is what it was before escapes existed, to the bit.
+
 Replanning (paper Sec. 2.4): :func:`replan_path` takes the previous result and a new
 request on the same route (new start pose, new obstacles). Cells are reused; segment
 cost matrices are reused for stage pairs that did not change and that no added or
@@ -52,7 +59,9 @@ import math
 import numpy as np
 
 from companion.plan.dp import CostModel, DPSolution, segment_costs, solve_dp
+from companion.plan.escape import LeadIn
 from companion.plan.params import PlannerParams
+from companion.plan.trajectory import trajectory_from_samples
 from companion.plan.types import Circle, Limits, PlanStatus, Pose, Route, Trajectory, frozen_array
 
 __all__ = [
@@ -161,6 +170,14 @@ class PlanResult:
         DP tables and segment-cost matrices computed (not reused) by this call.
     smoothed : object or None
         H3's smoothed path (corners, alpha/beta), for plots.
+    notes : tuple of str
+        What was done about the start (moved onto S, or an escape), for people.
+    lead_in_m : float
+        Arc length of the escape lead-in at the head of ``trajectory``, m (0: none).
+        A start in an obstacle's grown margin or outside the shrunk corridor is
+        planned from the free point q at the lead-in's end (``primitive_path_m``,
+        ``stages`` and ``smoothed`` start there); the trajectory starts at the
+        vehicle, its speed capped at ``params.escape_speed_m_s`` up to q.
     """
 
     status: PlanStatus
@@ -184,6 +201,7 @@ class PlanResult:
     dp: DPSolution | None = None
     edge_costs: tuple[np.ndarray, ...] = ()
     model: CostModel | None = None
+    lead_in_m: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -391,8 +409,28 @@ def _plan(request: PlanRequest, previous: PlanResult | None) -> PlanResult:
         partial["notes"] = tuple(notes)
     where = _start_problem(checker, start_xy, inflated)
     if where:
-        return _infeasible(request, where, **partial)
-    stages = _build_stages(request, cells, start_xy, inflated, checker)
+        return _escape(request, previous, checker, where, partial)
+    return _plan_from(request, previous, start_xy, float(pose.heading_rad), partial)
+
+
+def _plan_from(
+    request: PlanRequest,
+    previous: PlanResult | None,
+    start_xy: np.ndarray,
+    heading_rad: float,
+    partial: dict,
+    lead: LeadIn | None = None,
+) -> PlanResult:
+    """Stages, segment costs, DP, smoothing, trajectory and verification from ``start_xy``.
+
+    ``lead``: an escape lead-in from the vehicle's pose to ``start_xy`` (see
+    :func:`_escape`), put in front of the trajectory; the part from ``start_xy`` is
+    verified as any plan, the lead-in against the bare body only.
+    """
+    params = request.params
+    route, cells, checker = partial["route"], partial["cells"], partial["checker"]
+    inflated = partial["inflated_obstacles"]
+    stages = _build_stages(request, cells, start_xy, inflated, checker, heading_rad)
     if isinstance(stages, str):
         return _infeasible(request, stages, **partial)
     partial["stages"] = stages
@@ -476,8 +514,19 @@ def _plan(request: PlanRequest, previous: PlanResult | None) -> PlanResult:
     )
     if isinstance(smoothed, str):
         return _infeasible(request, smoothed, **partial)
-    path, trajectory, turning = smoothed
-    unsafe = _verify(checker, trajectory)
+    path, samples, turning = smoothed
+    pose, lim = request.start_pose, request.limits
+    v0 = min(float(pose.speed_m_s), lim.max_speed_m_s)
+    vf = float(request.goal_speed_m_s)
+    if lead is None:
+        trajectory = trajectory_from_samples(samples, lim, v0_m_s=v0, vf_m_s=vf)
+        unsafe = _verify(checker, trajectory)
+    else:
+        # the part from the free point exactly as any plan; then the whole, led in
+        unsafe = _verify(checker, trajectory_from_samples(samples, lim, v0_m_s=v0, vf_m_s=vf))
+        joined, cap = _with_lead_in(lead, samples, params.escape_speed_m_s)
+        trajectory = trajectory_from_samples(joined, lim, v0_m_s=v0, vf_m_s=vf, v_cap_m_s=cap)
+        partial["lead_in_m"] = lead.length_m
     partial.update(cost=dp.cost, cost_terms=terms, gate_indices=dp.gate_indices, smoothed=path)
     if unsafe:
         return _infeasible(request, unsafe, **partial)
@@ -509,8 +558,9 @@ def blocking_obstacles(result: PlanResult, obstacles, *, from_s_m: float = 0.0) 
 
     An obstacle blocks when, grown by ``result.request.grow_m``, it comes closer than
     its radius to any piece of the sampled path at or beyond arc length ``from_s_m``
-    (the vehicle's progress). Cheap: a bounding-box filter, then vectorised
-    point-to-segment distances.
+    (the vehicle's progress); on an escape lead-in (``result.lead_in_m``), grown by
+    half the vehicle width only (the bare body, as the lead-in was planned). Cheap: a
+    bounding-box filter, then vectorised point-to-segment distances.
     """
     traj = result.trajectory
     obs = list(obstacles)
@@ -532,11 +582,15 @@ def blocking_obstacles(result: PlanResult, obstacles, *, from_s_m: float = 0.0) 
     out = []
     p, d = xy[:-1], np.diff(xy, axis=0)
     dd = np.maximum(np.einsum("ij,ij->i", d, d), 1e-18)
+    lead = float(result.lead_in_m)
+    if lead > 0.0:  # pieces on the lead-in: the bare body
+        on_lead = traj.s_m[k0 + 1 :] <= lead + 1e-9
+        less = np.where(on_lead, grow - 0.5 * float(result.request.vehicle_width_m), 0.0)
     for i in np.flatnonzero(near):
         w = c[i, :2] - p
         t = np.clip(np.einsum("ij,ij->i", w, d) / dd, 0.0, 1.0)
         gap = np.hypot(w[:, 0] - t * d[:, 0], w[:, 1] - t * d[:, 1])
-        if np.any(gap < c[i, 2]):
+        if np.any(gap < (c[i, 2] if lead <= 0.0 else c[i, 2] - less)):
             out.append(int(i))
     return tuple(out)
 
@@ -621,15 +675,150 @@ def _start_problem(checker, start_xy: np.ndarray, inflated) -> str | None:
     return None
 
 
-def _build_stages(request: PlanRequest, cells, start_xy, inflated, checker):
-    """The channel's stages, or a reason."""
+#: Escape lead-ins tried (best first) before giving up on a start that is not free.
+_ESCAPE_TRIES = 3
+
+
+def _escape(request: PlanRequest, previous, checker, where: str, partial: dict) -> PlanResult:
+    """Plan from a start that is not free (``where`` says why): lead in, then plan.
+
+    A start inside an obstacle's grown margin or outside the shrunk corridor S (by more
+    than ``start_snap_m``, even beyond the corridor's edge) whose bare body is clear is
+    planned from a free point q reached by a drivable lead-in
+    (:func:`companion.plan.escape.lead_ins`: the vehicle's heading, a turn at
+    ``min_turn_radius_m``, a straight; at most ``escape_max_m`` long, the bare body
+    clear) and driven at no more than ``escape_speed_m_s`` until q. The path from q
+    starts along the lead-in's final heading and is verified as any plan. A body that
+    overlaps an obstacle is a stop, and so is a start with no clear lead-in.
+    """
+    from companion.plan.escape import body_overlap, lead_ins, start_gaps
+
+    params = request.params
+    pose = request.start_pose
+    p = np.array([pose.x_m, pose.y_m])
+    if not params.escape_max_m > 0.0:
+        return _infeasible(request, where, **partial)
+    half = 0.5 * float(request.vehicle_width_m)
+    bare = np.array(
+        [[o.center_m[0], o.center_m[1], o.radius_m] for o in request.obstacles], float
+    ).reshape(-1, 3)
+    partial = {k: v for k, v in partial.items() if k != "notes"}  # the snap does not apply
+    hit = body_overlap(p, bare, half)
+    if hit is not None:
+        cx, cy, r = bare[hit]
+        return _infeasible(
+            request,
+            f"the vehicle's body at ({p[0]:.2f}, {p[1]:.2f}) m overlaps obstacle {hit + 1} at "
+            f"({cx:.2f}, {cy:.2f}) m (radius {r:.2f} m): its centre is "
+            f"{math.hypot(p[0] - cx, p[1] - cy):.2f} m away, less than the radius plus half "
+            f"the vehicle width ({r + half:.2f} m); stopped",
+            **partial,
+        )
+    leads = lead_ins(
+        p,
+        float(pose.heading_rad),
+        is_free=checker.inside,
+        circles_m=bare,
+        half_width_m=half,
+        margin_m=params.safety_margin_m,
+        radius_m=params.min_turn_radius_m,
+        max_length_m=params.escape_max_m,
+        spacing_m=params.sample_spacing_m,
+    )
+    if not leads:
+        return _infeasible(
+            request,
+            f"{where}; no way out: no lead-in (a turn of radius {params.min_turn_radius_m:g} m "
+            f"then straight, at most {params.escape_max_m:g} m) reaches free space with the "
+            "vehicle's body clear of the obstacles",
+            **partial,
+        )
+    import shapely
+
+    outside = float(checker.region.distance(shapely.Point(float(p[0]), float(p[1]))))
+    why = []
+    if outside > 0.0:
+        edge = " (beyond the corridor's edge)" if outside > request.grow_m else ""
+        why.append(
+            f"start {outside:.1f} m outside the corridor shrunk for the vehicle's body{edge}"
+        )
+    gaps = start_gaps(p, bare, half)
+    for i, o in enumerate(request.obstacles):
+        depth = float(params.safety_margin_m - gaps[i])
+        if depth >= 0.0:
+            why.append(
+                f"start {depth:.2f} m inside the grown margin of obstacle {i + 1} at "
+                f"({o.center_m[0]:.2f}, {o.center_m[1]:.2f}) m (the body clear by "
+                f"{gaps[i]:.2f} m)"
+            )
+    first = None
+    for lead in leads[:_ESCAPE_TRIES]:
+        q = lead.end_m
+        turn = math.degrees(lead.turn_rad)
+        how = f", turning {abs(turn):.0f} deg {'left' if turn > 0 else 'right'}" if turn else ""
+        note = (
+            f"{'; '.join(why)}: planning {'back in' if outside > 0.0 else 'out'} from "
+            f"({q[0]:.2f}, {q[1]:.2f}) m at <= {params.escape_speed_m_s:g} m/s "
+            f"(a {lead.length_m:.1f} m lead-in{how})"
+        )
+        got = _plan_from(
+            request,
+            previous,
+            q,
+            lead.end_heading_rad,
+            dict(partial, notes=(note,)),
+            lead=lead,
+        )
+        if got.ok:
+            return got
+        if first is None:
+            first = dataclasses.replace(
+                got,
+                reason=f"{where}; planning from the free point ({q[0]:.2f}, {q[1]:.2f}) m "
+                f"failed: {got.reason}",
+            )
+    return first
+
+
+def _with_lead_in(lead: LeadIn, samples, speed_cap_m_s: float):
+    """The samples of ``lead`` followed by ``samples`` (the path from its end), and the
+    speed cap per sample (``speed_cap_m_s`` up to and including the join, inf after)."""
+    from companion.plan.smooth import PathSamples
+
+    n = lead.s_m.size - 1  # the lead-in's last sample is the path's first
+    off = lead.length_m
+    limit = np.array(samples.limit_curvature_1_m, float)
+    limit[0] = max(limit[0], float(lead.limit_curvature_1_m[-1]))
+    turning = np.asarray(samples.turning_indices, int)
+    joined = PathSamples(
+        s_m=np.concatenate([lead.s_m[:-1], off + samples.s_m]),
+        x_m=np.concatenate([lead.x_m[:-1], samples.x_m]),
+        y_m=np.concatenate([lead.y_m[:-1], samples.y_m]),
+        heading_rad=np.concatenate([lead.heading_rad[:-1], samples.heading_rad]),
+        curvature_1_m=np.concatenate([lead.curvature_1_m[:-1], samples.curvature_1_m]),
+        limit_curvature_1_m=np.concatenate([lead.limit_curvature_1_m[:-1], limit]),
+        corner_index=np.concatenate([np.full(n, -1), samples.corner_index]),
+        turning_indices=np.where(turning >= 0, turning + n, -1),
+    )
+    cap = np.full(joined.s_m.size, math.inf)
+    cap[: n + 1] = speed_cap_m_s
+    return joined, cap
+
+
+def _build_stages(
+    request: PlanRequest, cells, start_xy, inflated, checker, heading_rad: float | None = None
+):
+    """The channel's stages from ``start_xy`` along ``heading_rad`` (default: the start
+    pose's heading), or a reason."""
     from companion.plan.stages import build_stages
 
+    if heading_rad is None:
+        heading_rad = request.start_pose.heading_rad
     p = request.params
     channel = build_stages(
         cells,
         start_xy=start_xy,
-        start_heading_rad=float(request.start_pose.heading_rad),
+        start_heading_rad=float(heading_rad),
         goal_heading_rad=request.goal_heading_rad,
         obstacles=inflated,
         edges_per_cell=p.edges_per_cell,
@@ -693,14 +882,13 @@ def _blocked_reason(cells, stages, blocked: int, inflated) -> str:
 
 
 def _smooth(request: PlanRequest, nodes: np.ndarray, checker, inflated, reuse=None):
-    """(smoothed path, trajectory, turning points) or a reason.
+    """(smoothed path, its samples, turning points) or a reason.
 
     ``reuse``: the previous plan's smoothed path; its unchanged corners (same three
     nodes, same position, same obstacles near them) and their samples are taken as
     they are, which gives the same numbers as solving and sampling them again.
     """
-    from companion.plan.smooth import smooth_path
-    from companion.plan.trajectory import build_trajectory
+    from companion.plan.smooth import sample_path, smooth_path
 
     path = smooth_path(
         nodes,
@@ -711,17 +899,9 @@ def _smooth(request: PlanRequest, nodes: np.ndarray, checker, inflated, reuse=No
     )
     if not path.ok:
         return f"the primitive path cannot be smoothed: {path.reason}"
-    pose = request.start_pose
-    lim = request.limits
-    trajectory = build_trajectory(
-        path,
-        lim,
-        v0_m_s=min(float(pose.speed_m_s), lim.max_speed_m_s),
-        vf_m_s=float(request.goal_speed_m_s),
-        spacing_m=request.params.sample_spacing_m,
-    )
+    samples = sample_path(path, spacing_m=request.params.sample_spacing_m)
     turning = [c.turning_point_m for c in path.corners if not c.is_straight]
-    return path, trajectory, np.asarray(turning, float).reshape(-1, 2)
+    return path, samples, np.asarray(turning, float).reshape(-1, 2)
 
 
 def _verify(checker, trajectory: Trajectory, obstacle_tol_m: float = 1e-3) -> str | None:

@@ -16,7 +16,12 @@ __all__ = ["build_trajectory", "trajectory_from_samples"]
 
 
 def trajectory_from_samples(
-    samples: PathSamples, limits: Limits, *, v0_m_s: float = 0.0, vf_m_s: float = 0.0
+    samples: PathSamples,
+    limits: Limits,
+    *,
+    v0_m_s: float = 0.0,
+    vf_m_s: float = 0.0,
+    v_cap_m_s=None,
 ) -> Trajectory:
     """The trajectory along already sampled path points.
 
@@ -29,6 +34,8 @@ def trajectory_from_samples(
     v0_m_s, vf_m_s : float
         Speed at the start and at the end, m/s (see
         :func:`~companion.plan.velocity.velocity_profile` for values above the limit).
+    v_cap_m_s : array_like, optional
+        A further speed limit per sample, m/s (the escape lead-in's; ``inf``: none).
 
     Returns
     -------
@@ -42,6 +49,7 @@ def trajectory_from_samples(
         ar_max=limits.max_radial_accel_m_s2,
         v0=v0_m_s,
         vf=vf_m_s,
+        v_cap=v_cap_m_s,
     )
     return Trajectory(
         s_m=samples.s_m,

@@ -71,7 +71,7 @@ def _check_limits(v_max, at_max, ar_max, v0, vf):
             raise ValueError(f"{name}: must be finite and {rel}, got {val}")
 
 
-def velocity_profile(s_m, curvature_1_m, *, v_max, at_max, ar_max, v0=0.0, vf=0.0):
+def velocity_profile(s_m, curvature_1_m, *, v_max, at_max, ar_max, v0=0.0, vf=0.0, v_cap=None):
     """Highest allowable speed at each sample (paper Sec. 3, see the module docstring).
 
     Parameters
@@ -92,6 +92,11 @@ def velocity_profile(s_m, curvature_1_m, *, v_max, at_max, ar_max, v0=0.0, vf=0.
         sample, or too fast to slow down for a curve ahead; vf out of reach) the
         profile takes the highest feasible value instead; compare ``speed[0]`` with
         ``v0`` to detect a start the vehicle cannot actually brake from.
+    v_cap : array_like, shape (n,), optional
+        A further speed limit at each sample, m/s (>= 0; ``inf`` where there is
+        none), e.g. the escape lead-in's (:mod:`companion.plan.escape`); it enters
+        ``W`` like the curvature limit, so the profile slows down for it in time and
+        speeds up from it at ``at_max``.
 
     Returns
     -------
@@ -112,6 +117,13 @@ def velocity_profile(s_m, curvature_1_m, *, v_max, at_max, ar_max, v0=0.0, vf=0.
         raise ValueError("s_m: must be strictly increasing")
     W = max_speed_for_curvature(k, ar_max, v_max) ** 2
     W = np.atleast_1d(W).astype(float)
+    if v_cap is not None:
+        cap = np.asarray(v_cap, float)
+        if cap.shape != s.shape or np.any(np.isnan(cap)) or np.any(cap < 0.0):
+            raise ValueError(
+                f"v_cap: expected shape {s.shape} of values >= 0, got shape {cap.shape}"
+            )
+        W = np.minimum(W, cap * cap)
     W[0] = min(W[0], v0 * v0)
     W[-1] = min(W[-1], vf * vf)
     two_a = 2.0 * at_max

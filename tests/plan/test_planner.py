@@ -160,12 +160,19 @@ def test_two_obstacles_closing_the_corridor_together():
 
 
 def test_start_outside_the_corridor_or_in_an_obstacle():
+    """Refused: a start outside S with escaping off, a body overlapping an obstacle.
+    (Escapes from such starts: tests/plan/test_escape.py.)"""
     req = _request("paper-fig8")
-    res = plan_path(dataclasses.replace(req, start=Pose(30.0, 9.5, 0.0, 0.0)))
+    no_escape = dataclasses.replace(req.params, escape_max_m=0.0)
+    res = plan_path(dataclasses.replace(req, start=Pose(30.0, 9.5, 0.0, 0.0), params=no_escape))
     assert res.status is PlanStatus.INFEASIBLE and "outside the corridor" in res.reason
+    assert plan_path(dataclasses.replace(req, start=Pose(30.0, 9.5, 0.0, 0.0))).ok
+    # the start (0, 0) is 0.5 m from the centre: the body (half width 1 m) overlaps it
     req2 = dataclasses.replace(req, obstacles=(Circle((0.5, 0.0), 1.0),))
     res2 = plan_path(req2)
-    assert res2.status is PlanStatus.INFEASIBLE and "inside obstacle 1" in res2.reason
+    assert res2.status is PlanStatus.INFEASIBLE and "overlaps obstacle 1" in res2.reason
+    res2b = plan_path(dataclasses.replace(req2, params=no_escape))
+    assert res2b.status is PlanStatus.INFEASIBLE and "inside obstacle 1" in res2b.reason
     res3 = plan_path(dataclasses.replace(req, start=Pose(float("nan"), 0.0, 0.0, 0.0)))
     assert res3.status is PlanStatus.INFEASIBLE and "finite" in res3.reason
 
@@ -242,9 +249,14 @@ def test_a_start_just_outside_the_shrunk_corridor_is_moved_onto_it():
     assert res.notes and "start moved 0.20 m" in res.notes[0]
     x0, y0 = res.trajectory.xy_m[0]
     assert x0 == pytest.approx(30.0, abs=1e-6) and 8.7 < y0 < 8.75
-    off = dataclasses.replace(req.params, start_snap_m=0.0)
+    off = dataclasses.replace(req.params, start_snap_m=0.0, escape_max_m=0.0)
     res2 = plan_path(dataclasses.replace(req, start=Pose(30.0, 8.95, 0.0, 3.0), params=off))
     assert res2.status is PlanStatus.INFEASIBLE and "outside the corridor" in res2.reason
+    # without the snap, the same start is escaped from: a lead-in from (30, 8.95)
+    lead = dataclasses.replace(req.params, start_snap_m=0.0)
+    res3 = plan_path(dataclasses.replace(req, start=Pose(30.0, 8.95, 0.0, 3.0), params=lead))
+    assert res3.ok and res3.lead_in_m > 0.0 and "planning back in" in res3.notes[0]
+    np.testing.assert_allclose(res3.trajectory.xy_m[0], [30.0, 8.95], atol=1e-9)
 
 
 def test_goal_heading_adds_a_stage_and_the_path_arrives_along_it():

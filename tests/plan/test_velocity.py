@@ -198,3 +198,28 @@ def test_trajectory_from_samples_matches_build_trajectory():
     assert a.t_s == pytest.approx(b.t_s) and a.duration_s > 0
     assert a.max_curvature_1_m == pytest.approx(path.max_curvature_1_m)
     assert a.length_m == pytest.approx(path.length_m)
+
+
+def test_a_speed_cap_over_part_of_the_path():
+    """v_cap (the escape lead-in's): kept where given, left at at_max after, and None or an
+    all-inf cap changes nothing, to the bit."""
+    s = np.linspace(0.0, 50.0, 101)  # a straight 50 m, samples 0.5 m apart
+    k = np.zeros_like(s)
+    kw = dict(v_max=10.0, at_max=3.0, ar_max=5.0, v0=0.0, vf=0.0)
+    plain = velocity_profile(s, k, **kw)
+    np.testing.assert_array_equal(velocity_profile(s, k, v_cap=None, **kw), plain)
+    np.testing.assert_array_equal(
+        velocity_profile(s, k, v_cap=np.full(s.size, np.inf), **kw), plain
+    )
+    cap = np.where(s <= 5.0, 2.0, np.inf)  # 2 m/s over the first 5 m
+    v = velocity_profile(s, k, v_cap=cap, **kw)
+    assert v[s <= 5.0].max() == pytest.approx(2.0)
+    # from rest at 3 m/s^2, 2 m/s after 2^2 / (2 x 3) = 0.667 m
+    assert v[s == 0.5][0] == pytest.approx(np.sqrt(2 * 3.0 * 0.5))
+    assert v[s == 1.0][0] == pytest.approx(2.0)
+    # after the cap, up from 2 m/s at 3 m/s^2: v^2 = 4 + 6 (s - 5) until braking for the end
+    after = (s > 5.0) & (s < 20.0)
+    np.testing.assert_allclose(v[after], np.sqrt(4.0 + 6.0 * (s[after] - 5.0)))
+    assert_within_limits(s, k, v, v_max=10.0, at_max=3.0, ar_max=5.0, v0=0.0, vf=0.0)
+    with pytest.raises(ValueError, match="v_cap"):
+        velocity_profile(s, k, v_cap=np.ones(3), **kw)

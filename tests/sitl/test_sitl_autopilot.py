@@ -1,5 +1,6 @@
 """Telemetry, commands, modes, routing and AUTO (in-process simulator, lockstep, pipes)."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -270,3 +271,14 @@ def test_auto_follows_do_jump_and_do_change_speed():
     assert sim.items_reached == [2, 3, 2, 3, 5]
     assert sim.mission_complete
     assert sim.monitor.max_speed_m_s == pytest.approx(3.0, abs=0.01)  # DO_CHANGE_SPEED
+
+
+def test_vehicle_starts_at_the_scenario_start_m_and_home_stays_at_the_first_waypoint():
+    off = dataclasses.replace(SC, mission=dataclasses.replace(SC.mission, start_m=(12.0, 17.5)))
+    sim = Simulator(scenario=off, options=SimOptions())
+    truth = sim.truth
+    assert (truth.x_m, truth.y_m) == (12.0, 17.5)
+    assert truth.heading_rad == pytest.approx(off.mission.start_heading_enu_rad)
+    assert sim.home_enu_m == tuple(float(c) for c in SC.mission.waypoints_m[0])
+    plain = Simulator(scenario=SC, options=SimOptions())
+    assert (plain.truth.x_m, plain.truth.y_m) == tuple(float(c) for c in SC.mission.waypoints_m[0])
