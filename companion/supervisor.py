@@ -316,7 +316,28 @@ class StaticPlannerBackend:
             self._seen_obstacles = view.obstacles
             self._seen_circles = tuple(out)
             self._seen_track_ids = tuple(o.track_id for o in view.obstacles)
-        return self._seen_circles
+        return self._near_capped(view, self._seen_circles)
+
+    def _near_capped(self, view: WorldView, circles: tuple[Circle, ...]) -> tuple[Circle, ...]:
+        """The circles, an uncertainty growth that would reach the body cut back.
+
+        Growing a track by its radius uncertainty must not make a body that is clear
+        of the track's own circle overlap it (only a real overlap is a stop): such a
+        growth stops 1 cm short of the body.
+        """
+        f = self.params.obstacle_sigma_factor
+        if f == 0.0 or not circles:
+            return circles
+        est = view.estimate
+        half = 0.5 * self.vehicle.width_m
+        out = None
+        for i, (o, c) in enumerate(zip(view.obstacles, circles, strict=False)):
+            gap = math.hypot(est.x_m - c.center_m[0], est.y_m - c.center_m[1]) - half
+            if c.radius_m > o.radius_m and gap < c.radius_m:
+                if out is None:
+                    out = list(circles)
+                out[i] = Circle(c.center_m, max(o.radius_m, min(c.radius_m, gap - 0.01)))
+        return circles if out is None else tuple(out)
 
     def _changed(self, circles: tuple[Circle, ...], than: tuple[Circle, ...]) -> bool:
         """Does ``circles`` hold an obstacle that ``than`` does not (within tolerance)?"""
