@@ -140,6 +140,8 @@ def run_simulation(
     next_snapshot = 0.0
     goal_t: float | None = None
     steps = 0
+    drove: dict[str, int] = {}
+    movers = _MoverStats(scenario)
     while sim.t_s < limit:
         sim.step()
         steps += 1
@@ -149,6 +151,9 @@ def run_simulation(
         t0 = time.perf_counter()
         decision = app.step(t)
         loop_ms.append((time.perf_counter() - t0) * 1e3)
+        if app.engaged:
+            drove[decision.backend] = drove.get(decision.backend, 0) + 1
+        movers.observe(t, app.obstacle_map.obstacles(t))
         truth = sim.truth
         est = app.estimate
         if est.initialized:
@@ -195,6 +200,8 @@ def run_simulation(
             "max_tangential_accel_m_s2": scenario.vehicle.max_tangential_accel_m_s2,
             "max_radial_accel_m_s2": scenario.vehicle.max_radial_accel_m_s2,
         },
+        "planner_share": {k: round(v / max(sum(drove.values()), 1), 4) for k, v in drove.items()},
+        "moving_obstacles": movers.report(),
         "truth": truth_report,
         "last_stop_reason": app.last_decision.stop_reason if app.last_decision else None,
     }
@@ -209,6 +216,64 @@ def run_simulation(
         route_m=route.waypoints_m if route is not None else np.zeros((0, 2)),
         widths_m=route.widths_m if route is not None else np.zeros(0),
     )
+
+
+class _MoverStats:
+    """How well the map tracked each moving obstacle, against the simulator's truth.
+
+    A track is taken for a mover when its centre lies within the mover's radius
+    plus ``gate_m`` of the mover's true centre (the nearest such mover). Per mover:
+    when it was first seen (the first such track's ``first_seen_s``), the first time
+    a track of it was judged moving, the delay between them, and the RMS error of
+    the tracks' velocity while judged moving.
+    """
+
+    def __init__(self, scenario: Scenario, gate_m: float = 2.0):
+        self.specs = [(i, o) for i, o in enumerate(scenario.obstacles) if o.is_moving]
+        self.gate_m = gate_m
+        self.first_seen: dict[int, float] = {}
+        self.moving_at: dict[int, float] = {}
+        self.err2: dict[int, list[float]] = {}
+        self._last = None
+
+    def observe(self, t_s: float, tracks) -> None:
+        if not self.specs or not tracks:
+            return
+        if tracks is self._last and not any(tr.is_moving for tr in tracks):
+            return
+        self._last = tracks
+        pos = np.array([o.position_at(t_s) for _, o in self.specs], float)
+        rad = np.array([o.radius_m for _, o in self.specs], float)
+        for tr in tracks:
+            d = np.hypot(pos[:, 0] - tr.center_m[0], pos[:, 1] - tr.center_m[1])
+            k = int(np.argmin(d))
+            if d[k] > rad[k] + self.gate_m:
+                continue
+            i, spec = self.specs[k]
+            self.first_seen[i] = min(self.first_seen.get(i, math.inf), tr.first_seen_s)
+            if tr.is_moving:
+                self.moving_at.setdefault(i, t_s)
+                vx, vy = spec.velocity_at(t_s)
+                e2 = (tr.velocity_m_s[0] - vx) ** 2 + (tr.velocity_m_s[1] - vy) ** 2
+                self.err2.setdefault(i, []).append(e2)
+
+    def report(self) -> list[dict]:
+        out = []
+        for i, _ in self.specs:
+            seen = self.first_seen.get(i)
+            moving = self.moving_at.get(i)
+            out.append(
+                {
+                    "obstacle": i,
+                    "first_seen_s": seen,
+                    "moving_at_s": moving,
+                    "delay_to_moving_s": (
+                        round(moving - seen, 4) if seen is not None and moving is not None else None
+                    ),
+                    "velocity_error_rms_m_s": _rms(self.err2.get(i, [])),
+                }
+            )
+        return out
 
 
 def exit_code(report: dict) -> int:

@@ -59,7 +59,8 @@ Three steps per scan (:meth:`ObstacleMap.update`):
 Moving or static: a track turns ``is_moving`` after ``moving_confirm_updates``
 updates in a row with estimated speed above ``moving_speed_m_s`` and above
 ``moving_sigma_factor`` standard deviations of its own estimate; it turns back
-after as many updates below ``stationary_speed_m_s`` (hysteresis).
+after as many updates below ``stationary_speed_m_s`` (hysteresis), and never
+sooner than ``moving_min_dwell_s`` after its last switch (a minimum dwell).
 
 Expiry: a track is *expected in view* at a scan when its centre is within the
 range window and the sector of the rays, and the ray nearest its bearing did
@@ -194,6 +195,13 @@ class ObstacleMapParams:
     moving_confirm_updates: int = param(
         3, doc="updates in a row needed to switch between static and moving", ge=1
     )
+    moving_min_dwell_s: float = param(
+        1.0,
+        doc="after a switch between static and moving, no switch back for this long "
+        "(a noisy post never flips the planners back and forth)",
+        unit="s",
+        ge=0,
+    )
     confirm_hits: int = param(2, doc="hits before a track is reported", ge=1)
     ttl_s: float = param(
         1.0, doc="a track expected in view but unseen this long is dropped", unit="s", gt=0
@@ -284,6 +292,7 @@ class TrackedObstacle:
     n_hits : scans it was seen in
     center_sigma_m : worst-direction 1-sigma of the centre, m
     radius_sigma_m : 1-sigma of the radius, m
+    moving_since_s : first time the track turned moving, s (None: never)
     """
 
     track_id: int
@@ -296,6 +305,7 @@ class TrackedObstacle:
     n_hits: int
     center_sigma_m: float
     radius_sigma_m: float
+    moving_since_s: float | None = None
 
     @property
     def speed_m_s(self) -> float:
@@ -759,6 +769,8 @@ class _Track:
     n_hits: int = 1
     is_moving: bool = False
     switch_count: int = 0
+    switched_s: float = -math.inf  # time of the last static/moving switch
+    moving_since_s: float | None = None  # first time it turned moving
     unseen_in_view_s: float = 0.0
     last_in_view_s: float | None = None
     slot: int = -1  # row in the map's arrays
@@ -807,6 +819,7 @@ def _report(tr: _Track, x: np.ndarray, P: np.ndarray) -> TrackedObstacle:
         n_hits=tr.n_hits,
         center_sigma_m=_max_sigma(P),
         radius_sigma_m=math.sqrt(max(tr.radius_var, 0.0)),
+        moving_since_s=tr.moving_since_s,
     )
 
 
@@ -1229,7 +1242,8 @@ class ObstacleMap:
             (speed > p.moving_speed_m_s) & (speed > p.moving_sigma_factor * sigma_along),
         )
         count = np.where(wants, np.array([tr.switch_count for tr in trs]) + 1, 0)
-        flip = count >= p.moving_confirm_updates
+        dwelt = np.array([t - tr.switched_s >= p.moving_min_dwell_s for tr in trs], bool)
+        flip = (count >= p.moving_confirm_updates) & dwelt
         moving = moving ^ flip
         count[flip] = 0
         # Back into the tracks and the arrays.
@@ -1239,6 +1253,10 @@ class ObstacleMap:
             zip(trs, rad.tolist(), rvar.tolist(), moving.tolist(), count.tolist(), strict=True)
         ):
             tr.x, tr.P, tr.t_s = x[i], P[i], t
+            if m_i != tr.is_moving:
+                tr.switched_s = t
+                if m_i and tr.moving_since_s is None:
+                    tr.moving_since_s = t
             tr.radius_m, tr.radius_var, tr.is_moving, tr.switch_count = r_i, rv_i, m_i, c_i
             tr.last_seen_s = tr.last_in_view_s = t
             tr.n_hits += 1

@@ -331,3 +331,30 @@ def test_params_are_validated():
         build(ObstacleMapParams, {"stationary_speed_m_s": 0.9, "moving_speed_m_s": 0.5})
     with pytest.raises(SettingsError, match="ttl_s"):
         build(ObstacleMapParams, {"ttl_s": 0})
+
+
+def test_a_mover_that_stops_turns_static_after_its_dwell_and_keeps_its_moving_time(synth):
+    # 2 m/s across the sensor's view for 3 s, then stopped: moving, then static again,
+    # and never a switch sooner than moving_min_dwell_s after the last one
+    rng = np.random.default_rng(51)
+    p = dataclasses.replace(PARAMS, moving_min_dwell_s=1.5)
+    m = ObstacleMap(p)
+    start, v = np.array([20.0, -6.0]), np.array([0.0, 2.0])
+    flags, since = [], set()
+    for k in range(1, 90):
+        t = 0.1 * k
+        c = start + v * min(t, 3.0)
+        scan = synth.raycast_scan(t, (0.0, 0.0), 0.0, [(tuple(c), 1.0)], rng=rng)
+        m.update(
+            scan_to_points(scan, 0.0, 0.0, 0.0), position_sigma_m=0.05, heading_sigma_rad=0.003
+        )
+        obs = m.obstacles(t)
+        if obs:
+            flags.append((t, obs[0].is_moving))
+            if obs[0].moving_since_s is not None:
+                since.add(obs[0].moving_since_s)
+    assert any(f for _, f in flags[:30])  # it was judged moving while it moved
+    assert not flags[-1][1]  # and static once it stopped
+    switches = [t for (t, f), (_, g) in zip(flags, flags[1:], strict=False) if f != g]
+    assert all(b - a >= 1.5 - 1e-9 for a, b in zip(switches, switches[1:], strict=False))
+    assert len(since) == 1 and min(since) <= 3.0  # the first time it turned moving
