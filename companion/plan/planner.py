@@ -10,6 +10,9 @@ Pipeline::
                     touches a grown obstacle)
     solve_dp        exact DP with (previous gate, gate) state, kept tables (dp.py)
     smooth_path     curvature-minimising quadratic Bezier corners (H3)
+    repair_corners  a corner whose sampled curve is not clear (or that no curve fits)
+                    shrunk towards its node until it is: the primitive corner, which
+                    the DP found clear, is the last resort (a note names it)
     trajectory      highest allowable velocity profile (H3), samples <= 0.5 m apart
     verify          every sample inside S and every sample-to-sample segment clear of
                     the grown obstacles, else INFEASIBLE: an unsafe path is never OK
@@ -38,6 +41,10 @@ the function reads (so a reused value is the value a fresh plan computes, bit fo
   three nodes alone): every corner whose nodes, position and nearby obstacles did not
   change, with its curve samples; the samples of the path are re-stitched and the
   velocity profile is recomputed over the whole path (:mod:`companion.plan.smooth`).
+  A corner the smoothing repair shrank is memoised under a key of its own (its
+  unrepaired solution stays under the corner's key): a replan takes the unrepaired
+  corner and repairs it again, which depends on that corner alone and gives the same
+  numbers.
 
 The final verification of the sampled path is never skipped.
 
@@ -476,8 +483,11 @@ def _plan(request: PlanRequest, previous: PlanResult | None) -> PlanResult:
     )
     if isinstance(smoothed, str):
         return _infeasible(request, smoothed, **partial)
-    path, trajectory, turning = smoothed
-    unsafe = _verify(checker, trajectory)
+    path, trajectory, turning, repair_notes = smoothed
+    if repair_notes:
+        notes.extend(repair_notes)
+        partial["notes"] = tuple(notes)
+    unsafe = _verify(checker, trajectory)  # the final guard, never skipped
     partial.update(cost=dp.cost, cost_terms=terms, gate_indices=dp.gate_indices, smoothed=path)
     if unsafe:
         return _infeasible(request, unsafe, **partial)
@@ -693,14 +703,21 @@ def _blocked_reason(cells, stages, blocked: int, inflated) -> str:
 
 
 def _smooth(request: PlanRequest, nodes: np.ndarray, checker, inflated, reuse=None):
-    """(smoothed path, trajectory, turning points) or a reason.
+    """(smoothed path, trajectory, turning points, notes) or a reason.
 
     ``reuse``: the previous plan's smoothed path; its unchanged corners (same three
     nodes, same position, same obstacles near them) and their samples are taken as
     they are, which gives the same numbers as solving and sampling them again.
+
+    Every corner whose sampled curve is not clear by the verification's own test (a
+    sample outside S, a chord more than ``VERIFY_OBSTACLE_TOL_M`` into a grown
+    obstacle), or that no curve fits, is shrunk towards its node until it is
+    (:func:`companion.plan.smooth.repair_corners`): the primitive path's corner, which
+    the DP found clear, is the last resort, driven at the low speed its curvature
+    allows. The notes name each repaired corner.
     """
-    from companion.plan.smooth import smooth_path
-    from companion.plan.trajectory import build_trajectory
+    from companion.plan.smooth import repair_corners, smooth_path
+    from companion.plan.trajectory import trajectory_from_samples
 
     path = smooth_path(
         nodes,
@@ -709,22 +726,39 @@ def _smooth(request: PlanRequest, nodes: np.ndarray, checker, inflated, reuse=No
         allocation=str(request.params.smoothing_allocation),
         reuse=reuse,
     )
-    if not path.ok:
+    repaired = repair_corners(
+        path,
+        spacing_m=request.params.sample_spacing_m,
+        in_region=checker.in_region,
+        obstacles_m=checker.obstacles_m,
+        tolerance_m=VERIFY_OBSTACLE_TOL_M,
+        boundary_points_m=checker.reflex_vertices_m,
+    )
+    path = repaired.path
+    if not path.ok or repaired.samples is None:
         return f"the primitive path cannot be smoothed: {path.reason}"
     pose = request.start_pose
     lim = request.limits
-    trajectory = build_trajectory(
-        path,
+    trajectory = trajectory_from_samples(
+        repaired.samples,
         lim,
         v0_m_s=min(float(pose.speed_m_s), lim.max_speed_m_s),
         vf_m_s=float(request.goal_speed_m_s),
-        spacing_m=request.params.sample_spacing_m,
     )
     turning = [c.turning_point_m for c in path.corners if not c.is_straight]
-    return path, trajectory, np.asarray(turning, float).reshape(-1, 2)
+    notes = tuple(r.describe() for r in repaired.repairs)
+    return path, trajectory, np.asarray(turning, float).reshape(-1, 2), notes
 
 
-def _verify(checker, trajectory: Trajectory, obstacle_tol_m: float = 1e-3) -> str | None:
+#: How far a piece of the sampled path may reach into a grown obstacle, m: a
+#: millimetre, inside the safety margin the obstacles were grown by (the verification's
+#: slack, and the smoothing repair's target).
+VERIFY_OBSTACLE_TOL_M = 1e-3
+
+
+def _verify(
+    checker, trajectory: Trajectory, obstacle_tol_m: float = VERIFY_OBSTACLE_TOL_M
+) -> str | None:
     """Why the sampled path is unsafe: a sample outside S, or a piece into a grown obstacle.
 
     Samples are at most 0.5 m apart; a chord between two samples of a curve that

@@ -90,6 +90,13 @@ sampler here is element-wise over its batch (each corner's numbers depend on tha
 corner alone), so a reused corner is bit for bit the one a fresh solve gives.
 (``REUSE`` couples neighbouring corners: nothing is reused.)
 
+Repair (:func:`repair_corners`). The constraints keep the *curve* clear, but the path
+is driven and verified as the chords between its samples, which cut the inside of a
+curve by their sagitta (millimetres): a curve touching an obstacle's hull has chords
+inside the obstacle. Every corner whose own samples are not clear (or that no curve
+fits) is shrunk towards its node, alpha and beta scaled together (the curvature grows
+as 1 / scale), by bisection until they are; the primitive corner is the limit.
+
 The vehicle body: pass the corridor already shrunk and the obstacles already inflated
 by half the vehicle width (plus margin); this module treats the vehicle as a point.
 """
@@ -120,6 +127,10 @@ __all__ = [
     "smooth_corner",
     "smooth_path",
     "sample_path",
+    "shrink_corner",
+    "CornerRepair",
+    "RepairedPath",
+    "repair_corners",
 ]
 
 _STRAIGHT_SIN = 1e-9  # |sin theta| below this: the corner is straight (no curve)
@@ -1364,4 +1375,420 @@ def sample_path(path: SmoothPath, *, spacing_m: float = 0.5) -> PathSamples:
         limit_curvature_1_m=limit,
         corner_index=c_out,
         turning_indices=np.where(tps >= 0, np.minimum(tps, count - 1), -1),
+    )
+
+
+# ---------------------------------------------------------------------------
+# Repair: shrink the corners whose sampled curve is not clear
+# ---------------------------------------------------------------------------
+
+_REVERSAL_DEG = 179.999  # a turn this sharp is the path reversing on itself: not repaired
+
+
+@dataclasses.dataclass(frozen=True)
+class CornerRepair:
+    """A corner that :func:`repair_corners` shrank so that its sampled curve is clear.
+
+    Attributes
+    ----------
+    corner_index : int
+        Index into :attr:`SmoothPath.corners`.
+    node_m : tuple of float
+        The corner's node q1 (a node of the primitive path), m.
+    scale : float
+        The factor its (alpha, beta) were multiplied by, in (0, 1] (1: the curve it
+        started from was already clear, only possible for a corner no curve was found
+        for, which starts from the unconstrained optimum).
+    kappa_before_1_m, kappa_after_1_m : float
+        Maximum curvature before (inf where no curve fitted the constraints) and after,
+        1/m; after = (curvature of the starting curve) / scale.
+    cause : str
+        What the starting curve ran into, for people.
+    """
+
+    corner_index: int
+    node_m: tuple[float, float]
+    scale: float
+    kappa_before_1_m: float
+    kappa_after_1_m: float
+    cause: str
+
+    def describe(self) -> str:
+        """One line for a plan's notes."""
+        x, y = self.node_m
+        return (
+            f"corner at node ({x:.2f}, {y:.2f}) m shrunk x{self.scale:.4g} to clear {self.cause} "
+            f"(max curvature {self.kappa_before_1_m:.4g} -> {self.kappa_after_1_m:.4g} 1/m)"
+        )
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class RepairedPath:
+    """What :func:`repair_corners` gives back.
+
+    Attributes
+    ----------
+    path : SmoothPath
+        The path with its repaired corners; the input object itself when nothing was
+        repaired. Still ``INFEASIBLE`` when it could not be repaired (a reversal, or a
+        corner no curve of which is clear, down to ``min_size_m``).
+    samples : PathSamples or None
+        ``sample_path(path, spacing_m)`` when ``path`` is OK, else None.
+    repairs : tuple of CornerRepair
+        The corners shrunk, in route order.
+    """
+
+    path: SmoothPath
+    samples: PathSamples | None
+    repairs: tuple[CornerRepair, ...]
+
+
+def _corner_on_legs(node_index, q1, u, v, A, B, theta, alpha, beta) -> Corner:
+    """The corner with q0 = q1 - alpha u and q2 = q1 + beta v (a single :func:`_make_corners`)."""
+    kappa = float(bezier.max_curvature(alpha, beta, theta))
+    return _make_corners(
+        np.array([int(node_index)]),
+        np.asarray(q1, float)[None],
+        np.asarray(u, float)[None],
+        np.asarray(v, float)[None],
+        np.array([float(A)]),
+        np.array([float(B)]),
+        np.array([kappa]),
+        np.array([float(alpha)]),
+        np.array([float(beta)]),
+        [None],
+    )[0]
+
+
+def shrink_corner(corner: Corner, scale: float) -> Corner:
+    """The same corner with alpha and beta multiplied by ``scale``.
+
+    The curve is the homothety of the original about q1 by ``scale``: it lies in the
+    original's control triangle, closer to q1, and its maximum curvature is
+    kappa_max(scale alpha, scale beta) = kappa_max(alpha, beta) / scale (DESIGN.md).
+
+    Parameters
+    ----------
+    corner : Corner
+        A solved corner (alpha, beta > 0).
+    scale : float
+        In (0, 1].
+
+    Returns
+    -------
+    Corner
+        No active constraint point (the shrunk curve touches none).
+    """
+    t = float(scale)
+    if not (0.0 < t <= 1.0):
+        raise ValueError(f"scale: must be in (0, 1], got {scale}")
+    if not (corner.alpha_m > 0.0 and corner.beta_m > 0.0):
+        raise ValueError("corner: needs alpha > 0 and beta > 0 (a solved corner)")
+    u = (corner.q1_m - corner.q0_m) / corner.alpha_m
+    v = (corner.q2_m - corner.q1_m) / corner.beta_m
+    return _corner_on_legs(
+        corner.node_index,
+        corner.q1_m,
+        u,
+        v,
+        corner.alpha_bound_m,
+        corner.beta_bound_m,
+        corner.theta_rad,
+        t * corner.alpha_m,
+        t * corner.beta_m,
+    )
+
+
+def _chord_gaps(pts: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    """(K, n - 1): distance of each chord pts[k] -> pts[k + 1] to each obstacle, minus its radius.
+
+    The same arithmetic as the planner's final verification.
+    """
+    p, d = pts[:-1], np.diff(pts, axis=0)
+    dd = np.maximum(np.einsum("ij,ij->i", d, d), 1e-18)
+    wx = obs[:, None, 0] - p[None, :, 0]
+    wy = obs[:, None, 1] - p[None, :, 1]
+    t = np.clip((wx * d[None, :, 0] + wy * d[None, :, 1]) / dd[None, :], 0.0, 1.0)
+    return np.hypot(wx - t * d[None, :, 0], wy - t * d[None, :, 1]) - obs[:, 2:3]
+
+
+def _triangle_boxes(corners: Sequence[Corner]) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding boxes (lo, hi), each (C, 2), of the corners' control triangles."""
+    Q = np.array([[c.q0_m, c.q1_m, c.q2_m] for c in corners]).reshape(-1, 3, 2)
+    return Q.min(axis=1), Q.max(axis=1)
+
+
+def _near_boxes(obs: np.ndarray, lo: np.ndarray, hi: np.ndarray, margin: float) -> np.ndarray:
+    """(C, K): does obstacle k's box come within ``margin`` of box c?"""
+    if obs.shape[0] == 0:
+        return np.zeros((lo.shape[0], 0), bool)
+    r = obs[None, :, 2] + margin
+    return (
+        (obs[None, :, 0] + r >= lo[:, None, 0])
+        & (obs[None, :, 0] - r <= hi[:, None, 0])
+        & (obs[None, :, 1] + r >= lo[:, None, 1])
+        & (obs[None, :, 1] - r <= hi[:, None, 1])
+    )
+
+
+def _triangles_holding(corners: Sequence[Corner], points: np.ndarray, tol=1e-6) -> np.ndarray:
+    """(C,) bool: does a point lie in the closed control triangle q0 q1 q2 of corner c?"""
+    C = len(corners)
+    if C == 0 or points.shape[0] == 0:
+        return np.zeros(C, bool)
+    q0 = np.array([c.q0_m for c in corners])
+    q1 = np.array([c.q1_m for c in corners])
+    q2 = np.array([c.q2_m for c in corners])
+    al = np.array([c.alpha_m for c in corners])
+    be = np.array([c.beta_m for c in corners])
+    ok = (al > 0.0) & (be > 0.0)
+    safe_al, safe_be = np.where(ok, al, 1.0), np.where(ok, be, 1.0)
+    U = (q1 - q0) / safe_al[:, None]
+    V = (q2 - q1) / safe_be[:, None]
+    a, b = _oblique_many(points, q1, U, V)
+    hold = (a >= -tol) & (b >= -tol) & (a / safe_al[:, None] + b / safe_be[:, None] <= 1.0 + tol)
+    return ~ok | hold.any(axis=1)
+
+
+def _unclear_curves(
+    path: SmoothPath, samples: PathSamples, in_region, obs, tol, boundary=None
+) -> dict:
+    """Corners a sample of whose curve is outside S, or a chord of whose curve (to the
+    next sample) comes more than ``tol`` into an obstacle: {corner index: cause}.
+
+    ``boundary``: the reflex vertices of S; if given, only the curves whose control
+    triangle holds one are tested against S (see :func:`repair_corners`).
+    """
+    ci = np.asarray(samples.corner_index)
+    xy = samples.xy_m
+    out: dict[int, str] = {}
+    on = np.flatnonzero(ci >= 0)
+    if on.size == 0:
+        return out
+    if boundary is not None:
+        test = _triangles_holding(path.corners, boundary)
+        on = on[test[ci[on]]]
+    inside = np.asarray(in_region(xy[on]), bool)
+    for k in on[~inside]:
+        out.setdefault(int(ci[k]), f"the corridor edge near ({xy[k, 0]:.2f}, {xy[k, 1]:.2f}) m")
+    if obs.shape[0] == 0 or xy.shape[0] < 2:
+        return out
+    ks = np.flatnonzero(ci[:-1] >= 0)  # chords starting on a curve
+    if ks.size == 0:
+        return out
+    curved = np.unique(ci[ks])
+    lo, hi = _triangle_boxes([path.corners[i] for i in curved])
+    near = _near_boxes(obs, lo, hi, tol)
+    of_chord = ci[ks]
+    pick = np.zeros(len(path.corners), bool)
+    for o in np.flatnonzero(near.any(axis=0)):
+        pick[:] = False
+        pick[curved[near[:, o]]] = True
+        sel = ks[pick[of_chord]]
+        p, d = xy[sel], xy[sel + 1] - xy[sel]
+        dd = np.maximum(np.einsum("ij,ij->i", d, d), 1e-18)
+        cx, cy, r = obs[o]
+        wx, wy = cx - p[:, 0], cy - p[:, 1]
+        t = np.clip((wx * d[:, 0] + wy * d[:, 1]) / dd, 0.0, 1.0)
+        gap = np.hypot(wx - t * d[:, 0], wy - t * d[:, 1]) - r
+        for j in np.flatnonzero(gap < -tol):
+            out.setdefault(
+                int(ci[sel[j]]),
+                f"the obstacle at ({cx:.2f}, {cy:.2f}) m "
+                f"(its sampled curve came {1e3 * -gap[j]:.1f} mm into it)",
+            )
+    return out
+
+
+def repair_corners(
+    path: SmoothPath,
+    *,
+    spacing_m: float,
+    in_region,
+    obstacles_m,
+    tolerance_m: float = 1e-3,
+    boundary_points_m=None,
+    min_size_m: float = 1e-4,
+    scale_rtol: float = 1e-3,
+) -> RepairedPath:
+    """Shrink every corner whose sampled curve is not clear until it is.
+
+    The corner curves keep the constraint points on their chord side, but that is a
+    property of the curve: the path is driven, and verified, as the chords between its
+    samples (at most ``spacing_m`` apart), which cut the inside of a curve by up to its
+    sagitta, spacing^2 kappa / 8 (5 mm for 0.5 m and 0.17 1/m); a curve touching an
+    obstacle's hull (an active constraint) then has chords inside the obstacle. And a
+    corner that no curve fits (:func:`smooth_path` refuses it) has no curve at all.
+
+    For each such corner the curve is scaled about its node q1 by a factor t (alpha and
+    beta multiplied by t, :func:`shrink_corner`): the region between the curve, its
+    sample chords and q1 shrinks to q1 as t -> 0, and at t = 0 the corner is the
+    primitive path's own, which the DP found clear. t is found by bisection on (0, 1]
+    (relative precision ``scale_rtol``), each candidate judged on its own samples (the
+    samples :func:`sample_path` gives it), as the planner's verification judges them:
+    every sample in S, every chord no more than ``tolerance_m`` into an obstacle. The
+    smallest candidate makes the larger of alpha and beta ``min_size_m``: below that the
+    curve is within ``min_size_m`` of the primitive corner (curvature about
+    1 / min_size_m: the speed profile slows almost to a stop there, the last resort).
+    The straight pieces between corners lie on the primitive path's legs and are not
+    changed by a repair (they only grow towards the node).
+
+    Which curves to test against S: with ``boundary_points_m`` (the reflex vertices of
+    S) only those whose control triangle holds one. The triangle's two sides from q1
+    lie on the primitive legs, inside S; a boundary edge can then only reach into the
+    triangle through its third side q0 q2 and, a segment crossing that side once, must
+    end inside: the boundary chain reaching in has a vertex in the triangle, and the
+    one of them farthest from q0 q2 is a reflex vertex of S. (Where the primitive legs
+    are not inside S the plan is refused by the verification anyway.)
+
+    A corner's repair depends on that corner alone (its curve, the obstacles near it,
+    S and the spacing), so a replan that reuses the unrepaired corner from the memo
+    repairs it to the same numbers; the repaired corner is memoised under its own key
+    (its samples with it) and never taken by :func:`smooth_path` as an unrepaired one.
+
+    Parameters
+    ----------
+    path : SmoothPath
+        From :func:`smooth_path`: ``OK``, or ``INFEASIBLE`` because no curve fits at a
+        corner (those corners start from the unconstrained optimum of their bounds).
+    spacing_m : float
+        The sample spacing the path will be sampled at, m (> 0).
+    in_region : callable
+        Points (n, 2) -> bool (n,): inside the shrunk corridor S.
+    obstacles_m : array_like, shape (K, 3)
+        Grown obstacles (x, y, r), m.
+    tolerance_m : float
+        How far a chord may reach into an obstacle, m (the verification's slack).
+    boundary_points_m : array_like, shape (R, 2), optional
+        The reflex vertices of S (``SegmentChecker.reflex_vertices_m``): limits the
+        corridor test to the curves that can leave S (above). Default: test all.
+    min_size_m : float
+        Smallest max(alpha, beta) tried, m (> 0).
+    scale_rtol : float
+        Relative precision of the scale factor (> 0).
+
+    Returns
+    -------
+    RepairedPath
+        The input path and its samples when every curve is clear (so a plan needing no
+        repair is unchanged, bit for bit).
+    """
+    spacing = float(spacing_m)
+    if not spacing > 0.0:
+        raise ValueError(f"spacing_m: must be > 0 m, got {spacing_m}")
+    if not (min_size_m > 0.0 and scale_rtol > 0.0):
+        raise ValueError("min_size_m and scale_rtol: must be > 0")
+    obs = np.asarray(obstacles_m, float).reshape(-1, 3)
+    tol = float(tolerance_m)
+    boundary = None
+    if boundary_points_m is not None:
+        boundary = np.asarray(boundary_points_m, float).reshape(-1, 2)
+    nodes = path.nodes_m
+    corners = list(path.corners)
+    C = len(corners)
+    if path.status is not PlanStatus.OK and (C == 0 or len(nodes) != C + 2):
+        return RepairedPath(path, None, ())
+
+    def legs(i):
+        d_in, d_out = nodes[i + 1] - nodes[i], nodes[i + 2] - nodes[i + 1]
+        return d_in / np.linalg.norm(d_in), d_out / np.linalg.norm(d_out)
+
+    def candidate(i, u, v, a0, b0, near, t):
+        c = corners[i]
+        new = _corner_on_legs(
+            c.node_index, c.q1_m, u, v, c.alpha_bound_m, c.beta_bound_m, c.theta_rad, t * a0, t * b0
+        )
+        smp = _sample_curves([new], spacing)[0]
+        pts = np.vstack([smp[1], new.q2_m[None]])  # the curve's samples, then q2
+        if not bool(np.all(np.asarray(in_region(pts), bool))):
+            return None
+        if near.shape[0] and bool(np.any(_chord_gaps(pts, near) < -tol)):
+            return None
+        return new, smp
+
+    repairs: dict[int, CornerRepair] = {}
+    found: dict[int, tuple] = {}
+
+    def fix(i, a0, b0, cause) -> bool:
+        """Shrink corner i from (a0, b0); False if no candidate down to min_size_m is clear."""
+        c = corners[i]
+        u, v = legs(i)
+        tri = np.array([c.q1_m - a0 * u, c.q1_m, c.q1_m + b0 * v])
+        near = obs[_near_boxes(obs, tri.min(0)[None], tri.max(0)[None], tol)[0]]
+        t_floor = min(1.0, min_size_m / max(a0, b0))
+        # A solved corner was found unclear on its own samples; one without a curve
+        # starts by trying the unconstrained optimum as it is.
+        best = None if math.isfinite(c.kappa_max_1_m) else candidate(i, u, v, a0, b0, near, 1.0)
+        t_best = 1.0
+        if best is None:
+            lo, hi = 0.0, 1.0  # hi: not clear; lo: clear (0: the primitive corner)
+            for _ in range(200):
+                mid = 0.5 * (lo + hi)
+                if mid <= t_floor:
+                    got = candidate(i, u, v, a0, b0, near, t_floor)
+                    if got is not None:
+                        best, t_best = got, t_floor
+                    break
+                got = candidate(i, u, v, a0, b0, near, mid)
+                if got is not None:
+                    best, t_best, lo = got, mid, mid
+                else:
+                    hi = mid
+                if best is not None and hi - lo <= scale_rtol * hi:
+                    break
+        if best is None:
+            return False
+        new, smp = best
+        corners[i] = new
+        found[i] = (smp, a0, b0)
+        repairs[i] = CornerRepair(
+            corner_index=i,
+            node_m=(float(c.q1_m[0]), float(c.q1_m[1])),
+            scale=float(t_best),
+            kappa_before_1_m=float(c.kappa_max_1_m),
+            kappa_after_1_m=float(new.kappa_max_1_m),
+            cause=cause,
+        )
+        return True
+
+    # 1. Corners no curve was found for start from the unconstrained optimum.
+    if path.status is not PlanStatus.OK:
+        for i, c in enumerate(corners):
+            if math.isfinite(c.kappa_max_1_m):
+                continue
+            if math.degrees(c.theta_rad) > _REVERSAL_DEG:
+                return RepairedPath(path, None, ())
+            _, a0, b0 = bezier.minimise_max_curvature(c.alpha_bound_m, c.beta_bound_m, c.theta_rad)
+            if not fix(i, float(a0), float(b0), "the smoothing constraints (no curve fitted)"):
+                return RepairedPath(path, None, ())
+    current = _with_repairs(path, corners, repairs, found, spacing) if repairs else path
+    samples = sample_path(current, spacing_m=spacing)
+    # 2. Curves whose samples are not clear.
+    before = len(repairs)
+    for i, cause in sorted(
+        _unclear_curves(current, samples, in_region, obs, tol, boundary).items()
+    ):
+        if i in repairs:
+            continue  # judged on its own samples already
+        c = corners[i]
+        fix(i, c.alpha_m, c.beta_m, cause)  # False: left as it is; the verification refuses
+    if len(repairs) > before:
+        current = _with_repairs(path, corners, repairs, found, spacing)
+        samples = sample_path(current, spacing_m=spacing)
+    return RepairedPath(current, samples, tuple(repairs[i] for i in sorted(repairs)))
+
+
+def _with_repairs(path: SmoothPath, corners, repairs, found, spacing) -> SmoothPath:
+    """``path`` with the repaired corners, memoised under keys of their own."""
+    memo: dict = {}
+    keys, entries = path._memo.get("keys"), path._memo.get("entries")
+    if keys is not None and entries is not None and len(keys) == len(corners):
+        keys, entries = list(keys), dict(entries)  # the unrepaired entries stay valid
+        for i in repairs:
+            smp, a0, b0 = found[i]
+            keys[i] = (keys[i], "repaired", float(a0), float(b0), repairs[i].scale)
+            entries[keys[i]] = [corners[i], {spacing: smp}]
+        memo = {"context": path._memo["context"], "keys": tuple(keys), "entries": entries}
+    return SmoothPath(
+        status=PlanStatus.OK, reason=None, nodes_m=path.nodes_m, corners=tuple(corners), _memo=memo
     )
