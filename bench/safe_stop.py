@@ -52,7 +52,7 @@ corner_scenario = mod.corner_scenario
 def instrument(app):
     b = app.static_backend
     n = {"refit_blocks": 0, "failed_replans": 0, "stops_while_moving": 0}
-    state = {"planned": frozenset(), "view": None, "stopping": False}
+    state = {"planned": frozenset(), "view": None, "stopping": False, "version": 0, "counted": set()}
     step, adopt, blocked = b.step, b._adopt, b._blocked_reason
     def step_(view):
         state["view"] = view
@@ -66,6 +66,7 @@ def instrument(app):
         ok = adopt(t, result, circles)
         if result.ok:
             state["planned"] = frozenset(o.track_id for o in state["view"].obstacles)
+            state["version"] += 1
         else:
             n["failed_replans"] += 1
         return ok
@@ -76,8 +77,11 @@ def instrument(app):
             s = prog.s_m if prog is not None else 0.0
             obs = state["view"].obstacles
             hit = blocking_obstacles(b.result, circles, from_s_m=s)
-            if any(i < len(obs) and obs[i].track_id in state["planned"] for i in hit):
+            refit = {obs[i].track_id for i in hit if i < len(obs) and obs[i].track_id in state["planned"]}
+            new = {(state["version"], i) for i in refit} - state["counted"]
+            if new:  # once per adopted path and track
                 n["refit_blocks"] += 1
+                state["counted"] |= new
         return why
     b.step, b._adopt, b._blocked_reason = step_, adopt_, blocked_
     app._bench = n

@@ -26,9 +26,12 @@ from typing import Protocol
 import numpy as np
 
 from companion.control.braking import (
+    arc_points,
     braking_arcs,
     clearance_m,
+    clearances_m,
     first_blocked_m,
+    rank_key,
     stoppable_speed_m_s,
     stopping_distance_m,
 )
@@ -138,6 +141,13 @@ class SupervisorParams:
         0.2,
         doc="after refusing a path not drivable from the current speed, plan again this soon",
         unit="s",
+        gt=0,
+    )
+    off_path_check_m: float = param(
+        0.75,
+        doc="this far off the path, the arc the vehicle steers must itself clear the obstacles "
+        "while braking to rest, or it brakes on the clearest arc",
+        unit="m",
         gt=0,
     )
     sensing_horizon: bool = param(
@@ -274,6 +284,7 @@ class StaticPlannerBackend:
         self._stopping = False
         self._held = False  # at rest, held by the free distance ahead
         self._next_try_s = -math.inf
+        self._refits_counted: set[tuple[int, int]] = set()
         self.counters = dict.fromkeys(COUNTERS, 0)
 
     @property
@@ -410,7 +421,7 @@ class StaticPlannerBackend:
             if (
                 result.ok
                 and cmd is not None
-                and not self._drivable(result, est)
+                and (not self._drivable(result, est) or self._switches_side(result, cmd.s_m, est))
                 and self._usable(view, cmd.s_m)
             ):
                 # the new path asks for more braking than the vehicle has (a switch
@@ -444,6 +455,29 @@ class StaticPlannerBackend:
             return False
         v0 = min(max(est.speed_m_s, 0.0), self.limits.max_speed_m_s)
         return float(traj.speed_m_s[0]) >= v0 - self.params.drivable_tolerance_m_s
+
+    def _switches_side(self, result: PlanResult, s_m: float, est: PoseEstimate) -> bool:
+        """Does ``result`` pass a near obstacle on the other side than the current path?
+
+        Near: within the stopping distance at top speed ahead of the vehicle. At speed,
+        a switch of sides is a swerve across the obstacle's front that a lagging
+        vehicle may not make; while the current path is still usable it is kept (the
+        side is switched only when the current side is blocked).
+        """
+        if self.result is None or not self._seen_circles:
+            return False
+        at = self.limits.max_tangential_accel_m_s2
+        reach = stopping_distance_m(
+            self.limits.max_speed_m_s, at, self.vehicle.speed_time_constant_s
+        )
+        c = np.array([o.center_m for o in self._seen_circles], float)
+        near = np.hypot(c[:, 0] - est.x_m, c[:, 1] - est.y_m) <= reach + 5.0
+        if not near.any():
+            return False
+        c = c[near]
+        old = _sides(self.result.trajectory, c, from_s_m=s_m, length_m=2.0 * reach)
+        new = _sides(result.trajectory, c, from_s_m=0.0, length_m=2.0 * reach)
+        return bool(np.any((old != 0) & (new != 0) & (old != new)))
 
     def _usable(self, view: WorldView, s_m: float) -> bool:
         """Can the vehicle still stop on the current path before anything not known free?"""
@@ -482,13 +516,18 @@ class StaticPlannerBackend:
         self._held = speed == 0.0 and capped and v_now < sp.creep_speed_m_s
         failure = self._failure
         usable = room >= stopping_distance_m(v_now, at, lag) or v_now < sp.creep_speed_m_s
+        if usable and abs(cmd.cross_track_m) > sp.off_path_check_m and v_now >= sp.creep_speed_m_s:
+            # off the path, the path's clearance says little about where the vehicle goes:
+            # the arc it is steering now, braked to rest, must clear the obstacles too
+            usable = self._arc_clear(view, cmd.yaw_rate_rad_s / v_now, v_now)
         if not usable:
             why = failure or (
                 "the path ahead is not known free "
                 f"({max(free_m, 0.0):.1f} m, stopping takes {stopping_distance_m(v_now, at, lag):.1f} m)"
             )
             return self.brake(view, why, alarm=failure is not None)
-        if self._stopping and capped and not replanned:
+        hold = self._stopping and capped and not replanned
+        if hold:
             # a stop in progress: the speed follows the stoppable curve down, never back up
             speed = min(speed, self._speed_cmd)
         else:
@@ -505,7 +544,7 @@ class StaticPlannerBackend:
             self.counters["horizon_capped_steps"] += 1
         return Decision(
             t_s=t,
-            speed_m_s=self._shape(t, speed, est),
+            speed_m_s=self._shape(t, speed, est, at_most=self._speed_cmd if hold else math.inf),
             yaw_rate_rad_s=cmd.yaw_rate_rad_s,
             backend=self.name,
             stop_reason=stop_reason,
@@ -521,12 +560,15 @@ class StaticPlannerBackend:
     def _stop_short_m(self) -> float:
         """How far short of the first point not known free the reference point stops, m.
 
-        The margin, plus the body's nose beyond the disc of half its width that the
-        planner grows obstacles by (a vehicle stopping head-on has its front half a
-        length ahead of its reference point).
+        The margin, plus how far the body's corners reach beyond the disc of half its
+        width that the planner grows obstacles by (half the diagonal less half the
+        width: a vehicle stopping with an obstacle off its nose has a front corner
+        half a diagonal from its reference point).
         """
         v = self.vehicle
-        return self.params.stop_margin_m + max(0.0, 0.5 * (v.length_m - v.width_m))
+        return self.params.stop_margin_m + max(
+            0.0, 0.5 * (math.hypot(v.length_m, v.width_m) - v.width_m)
+        )
 
     def _free_ahead(self, view: WorldView, s_m: float) -> float:
         """Arc length from ``s_m`` to the first point of the path not known free, m."""
@@ -543,8 +585,10 @@ class StaticPlannerBackend:
         if s.size == 0:
             return math.inf
         # an obstacle that moved or grew by less than the replan tolerance does not
-        # trigger a replan, so it does not block here either (the margin covers it)
-        grow = self.result.request.grow_m - self.params.obstacle_change_m
+        # trigger a replan, so it does not block here either (the margin covers it), but
+        # never closer than 10 cm beyond the body's side
+        half = 0.5 * self.vehicle.width_m
+        grow = max(self.result.request.grow_m - self.params.obstacle_change_m, half + 0.1)
         circles = self._seen_circles
         obs = (
             np.array([[c.center_m[0], c.center_m[1], c.radius_m + grow] for c in circles], float)
@@ -555,12 +599,44 @@ class StaticPlannerBackend:
         space = view.seen
         if space is not None and self.params.sensing_horizon:
             seen = space.seen(xy, t_s=view.t_s)
-        free = first_blocked_m(s, xy, obstacles_m=obs, seen=seen)
+        lead = float(getattr(self.result, "lead_in_m", 0.0))
+        if lead > 0.0 and s[0] < lead and obs is not None:
+            # on a lead-in out of a margin only the bare body counts (as for path_blocked)
+            on = s < lead
+            bare = obs.copy()
+            bare[:, 2] += half - grow
+            first = first_blocked_m(
+                s[on], xy[on], obstacles_m=bare, seen=seen[on] if seen is not None else None
+            )
+            if math.isfinite(first):
+                return first + float(s[0]) - s_m
+            rest = first_blocked_m(
+                s[~on], xy[~on], obstacles_m=obs, seen=seen[~on] if seen is not None else None
+            )
+            if math.isfinite(rest):
+                return rest + float(s[~on][0]) - s_m
+            free = math.inf
+        else:
+            free = first_blocked_m(s, xy, obstacles_m=obs, seen=seen)
         if not math.isfinite(free):
             # known free over the whole window (longer than any stopping distance); a
             # window that reaches the path's end (the goal) is free for good
             return math.inf if s[-1] >= traj.s_m[-1] else float(s[-1]) - s_m
         return free + float(s[0]) - s_m
+
+    def _arc_clear(self, view: WorldView, curvature_1_m: float, v_now: float) -> bool:
+        """Does braking to rest on this arc keep the body (a disc of half its width) clear?"""
+        circles = self._seen_circles
+        if not circles:
+            return True
+        est = view.estimate
+        at = self.limits.max_tangential_accel_m_s2
+        length = stopping_distance_m(v_now, at, self.vehicle.speed_time_constant_s)
+        pts = arc_points(est.x_m, est.y_m, est.heading_rad, np.array([curvature_1_m]), length, 16)
+        obs = np.array([[c.center_m[0], c.center_m[1], c.radius_m] for c in circles], float)
+        return bool(
+            clearance_m(pts, obstacles_m=obs, body_radius_m=0.5 * self.vehicle.width_m)[0] > 0
+        )
 
     def brake(self, view: WorldView, reason: str, *, alarm: bool = True) -> Decision:
         """A stop that keeps steering (DESIGN.md, "Safety invariants").
@@ -614,7 +690,7 @@ class StaticPlannerBackend:
             region = self.result.checker.region
         slack = self.planner.safety_margin_m
         path_cmd = None
-        path_clear = -math.inf
+        path_key = None
         if self.tracker is not None and self.result is not None:
             path_cmd = self.tracker.step(est.x_m, est.y_m, est.heading_rad, est.speed_m_s)
             traj = self.result.trajectory
@@ -624,16 +700,16 @@ class StaticPlannerBackend:
             k1 = int(np.searchsorted(traj.s_m, s0 + d_stop, side="right")) + 1
             pts = traj.xy_m[k0:k1]
             if pts.shape[0] and not path_cmd.arrived:
-                pts = np.vstack([[est.x_m, est.y_m], pts])[None]
-                path_clear = float(
-                    clearance_m(
-                        pts,
-                        obstacles_m=obs,
-                        body_radius_m=half,
-                        region=region,
-                        region_slack_m=slack,
-                    )[0]
+                if abs(path_cmd.cross_track_m) > self.params.off_path_check_m:
+                    # off the path: what pursuing it does now is the arc it steers
+                    k = path_cmd.yaw_rate_rad_s / max(v_now, 1e-3)
+                    pts = arc_points(est.x_m, est.y_m, est.heading_rad, np.array([k]), d_stop, 16)
+                else:
+                    pts = np.vstack([[est.x_m, est.y_m], pts])[None]
+                o_c, c_c = clearances_m(
+                    pts, obstacles_m=obs, body_radius_m=half, region=region, region_slack_m=slack
                 )
+                path_key = rank_key(float(o_c[0]), float(c_c[0]))
         arcs = braking_arcs(
             x_m=est.x_m,
             y_m=est.y_m,
@@ -650,14 +726,16 @@ class StaticPlannerBackend:
             n_arcs=self.params.braking_arcs,
         )
         best = arcs[0]
-        if path_cmd is not None and path_clear >= min(best.clearance_m, 1e6) - 0.05:
-            return path_cmd.yaw_rate_rad_s
+        if path_key is not None and path_key <= best.key:
+            return path_cmd.yaw_rate_rad_s  # the path is as clear as the best arc: keep it
         self.counters["braking_arc_steps"] += 1
         w = best.curvature_1_m * v_now
         w_max = self.pursuit.max_yaw_rate_rad_s
         return float(max(-w_max, min(w_max, w)))
 
-    def _shape(self, t: float, speed_m_s: float, est: PoseEstimate) -> float:
+    def _shape(
+        self, t: float, speed_m_s: float, est: PoseEstimate, at_most: float = math.inf
+    ) -> float:
         """The speed command, kept within what the vehicle may do (paper eq. 2).
 
         The profile is looked up at the vehicle's position; a vehicle that lags its
@@ -677,7 +755,7 @@ class StaticPlannerBackend:
         w = abs(est.yaw_rate_rad_s)
         if w > 1e-3:
             v = min(v, max(self.limits.max_radial_accel_m_s2 / w, self._speed_cmd - step))
-        v = max(0.0, v)
+        v = max(0.0, min(v, at_most))
         self._speed_cmd, self._speed_t = v, t
         return v
 
@@ -741,15 +819,42 @@ class StaticPlannerBackend:
             hit = blocking_obstacles(self.result, circles, from_s_m=s)
             if hit:
                 ids = self._seen_track_ids if circles is self._seen_circles else ()
-                if any(i < len(ids) and ids[i] in self._planned_track_ids for i in hit):
-                    # an obstacle planned around grew or moved onto the path (a refit)
+                refit = {ids[i] for i in hit if i < len(ids) and ids[i] in self._planned_track_ids}
+                new = {(self.plan_version, i) for i in refit} - self._refits_counted
+                if new:
+                    # an obstacle planned around grew or moved onto the path (a refit);
+                    # counted once per path and track
                     self.counters["refit_blocks"] += 1
+                    self._refits_counted |= new
                 return "an obstacle blocks the path"
             # seen, and clear of the path: keep tracking it (paper Sec. 2.4)
             self._planned_obstacles = circles
         else:
             self._unchanged_pair = (circles, planned)
         return None
+
+
+def _sides(traj, centers_m: np.ndarray, *, from_s_m: float, length_m: float) -> np.ndarray:
+    """On which side of the path each centre lies at its closest point: +1 left, -1 right.
+
+    Over the path's arc ``[from_s_m, from_s_m + length_m]``; 0 for a centre whose closest
+    point is an end of that stretch (not passed beside).
+    """
+    k0 = max(0, int(np.searchsorted(traj.s_m, from_s_m, side="right")) - 1)
+    k1 = int(np.searchsorted(traj.s_m, from_s_m + length_m, side="right")) + 1
+    xy = traj.xy_m[k0:k1]
+    out = np.zeros(centers_m.shape[0], int)
+    if xy.shape[0] < 3:
+        return out
+    d = np.hypot(xy[None, :, 0] - centers_m[:, None, 0], xy[None, :, 1] - centers_m[:, None, 1])
+    j = np.argmin(d, axis=1)
+    inner = (j > 0) & (j < xy.shape[0] - 1)
+    jj = np.clip(j, 1, xy.shape[0] - 2)
+    t = xy[jj + 1] - xy[jj - 1]
+    w = centers_m - xy[jj]
+    cross = t[:, 0] * w[:, 1] - t[:, 1] * w[:, 0]
+    out[inner] = np.sign(cross[inner]).astype(int)
+    return out
 
 
 # What the static backend counts over a mission (reports and benchmarks).

@@ -35,6 +35,8 @@ __all__ = [
     "braking_arcs",
     "arc_points",
     "clearance_m",
+    "clearances_m",
+    "rank_key",
 ]
 
 
@@ -120,12 +122,23 @@ class BrakingArc:
     Attributes
     ----------
     curvature_1_m : signed curvature, 1/m (positive turns left)
-    clearance_m : least clearance of the body over the stopping distance, m
-        (negative: it would hit, or leave the corridor)
+    obstacle_clearance_m : least clearance of the body from the obstacles over the
+        stopping distance, m (negative: it would hit)
+    corridor_clearance_m : the same from the corridor's edges, m (negative: it leaves)
     """
 
     curvature_1_m: float
-    clearance_m: float
+    obstacle_clearance_m: float
+    corridor_clearance_m: float = math.inf
+
+    @property
+    def clearance_m(self) -> float:
+        """The smaller of the two clearances, m."""
+        return min(self.obstacle_clearance_m, self.corridor_clearance_m)
+
+    @property
+    def key(self) -> tuple:
+        return rank_key(self.obstacle_clearance_m, self.corridor_clearance_m)
 
 
 def arc_points(
@@ -178,9 +191,29 @@ def clearance_m(
     -------
     (K,) array: inf when nothing is near.
     """
+    obstacle, corridor = clearances_m(
+        points_m,
+        obstacles_m=obstacles_m,
+        body_radius_m=body_radius_m,
+        region=region,
+        region_slack_m=region_slack_m,
+    )
+    return np.minimum(obstacle, corridor)
+
+
+def clearances_m(
+    points_m: np.ndarray,
+    *,
+    obstacles_m: np.ndarray,
+    body_radius_m: float,
+    region=None,
+    region_slack_m: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(obstacle, corridor) clearance along each row of points, m (see :func:`clearance_m`)."""
     p = np.asarray(points_m, float)
     K, n = p.shape[0], p.shape[1]
     out = np.full(K, math.inf)
+    corridor = np.full(K, math.inf)
     obs = np.asarray(obstacles_m, float).reshape(-1, 3)
     if obs.shape[0]:
         d = np.hypot(
@@ -197,8 +230,22 @@ def clearance_m(
         dist = shapely.distance(region.boundary, pts)
         # inside: its distance to the edge beyond what the body already took; outside: negative
         signed = np.where(inside, dist, -dist).reshape(K, n) + float(region_slack_m)
-        out = np.minimum(out, signed.min(axis=1))
-    return out
+        corridor = signed.min(axis=1)
+    return out, corridor
+
+
+def rank_key(obstacle_m: float, corridor_m: float, enough_m: float = 0.3) -> tuple:
+    """Sort key of a braking candidate, best first: obstacles before the corridor.
+
+    A collision is the worst outcome, so the obstacle clearance ranks first, up to
+    ``enough_m`` (beyond it more clearance buys nothing); then the corridor's, the
+    same way (a corridor edge is a boundary to respect, seldom a wall). Rounded to
+    the centimetre, so that near-equal candidates tie.
+    """
+    return (
+        -round(min(float(obstacle_m), enough_m), 2),
+        -round(min(float(corridor_m), enough_m), 2),
+    )
 
 
 def braking_arcs(
@@ -229,8 +276,8 @@ def braking_arcs(
 
     Returns
     -------
-    tuple of BrakingArc, best first (largest clearance; ties: the smallest
-    |curvature|, then the first given).
+    tuple of BrakingArc, best first (:func:`rank_key`: the obstacle clearance, up to
+    0.3 m, then the corridor's; ties: the first given, then the smallest |curvature|).
     """
     v = max(float(speed_m_s), 0.0)
     length = stopping_distance_m(v, decel_m_s2, lag_s)
@@ -241,23 +288,28 @@ def braking_arcs(
     ks += list(np.linspace(-k_max, k_max, max(int(n_arcs), 1)) if n_arcs > 1 else [0.0])
     k_arr = np.asarray(ks, float)
     pts = arc_points(x_m, y_m, heading_rad, k_arr, length, samples)
-    clear = clearance_m(
+    obs_c, corr_c = clearances_m(
         pts,
         obstacles_m=obstacles_m,
         body_radius_m=body_radius_m,
         region=region,
         region_slack_m=region_slack_m,
     )
-    # tie break: equal clearance (both inf, or within a centimetre) prefers the earlier
-    # candidates (the path's own curvature), then the straighter arc
+    # obstacles first, then the corridor (rank_key); ties prefer the earlier candidates
+    # (the path's own curvature), then the straighter arc
     order = sorted(
         range(k_arr.size),
         key=lambda i: (
-            -round(float(min(clear[i], 1e6)), 2),
+            *rank_key(obs_c[i], corr_c[i]),
             i >= len(extra_curvatures_1_m),
             abs(k_arr[i]),
         ),
     )
     return tuple(
-        BrakingArc(curvature_1_m=float(k_arr[i]), clearance_m=float(clear[i])) for i in order
+        BrakingArc(
+            curvature_1_m=float(k_arr[i]),
+            obstacle_clearance_m=float(obs_c[i]),
+            corridor_clearance_m=float(corr_c[i]),
+        )
+        for i in order
     )

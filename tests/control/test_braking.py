@@ -81,7 +81,10 @@ def test_braking_arcs_turn_away_and_stay_within_the_limits():
     assert all(abs(a.curvature_1_m) <= k_max + 1e-12 for a in arcs)
     best = arcs[0]
     assert best.curvature_1_m < 0.0  # to the right, away from the obstacle
-    assert best.clearance_m == max(a.clearance_m for a in arcs)
+    # clearance ranks up to 0.3 m (rank_key), then the straighter arc wins
+    assert best.clearance_m >= 0.3
+    enough = [a for a in arcs if a.clearance_m >= 0.3]
+    assert abs(best.curvature_1_m) == min(abs(a.curvature_1_m) for a in enough)
     straight = next(a for a in arcs if a.curvature_1_m == 0.0)
     assert straight.clearance_m < 0.0  # braking straight on hits it
     assert best.clearance_m > 0.0
