@@ -1,0 +1,396 @@
+"""The velocity-obstacle manoeuvre: one velocity per decision period (paper Sec. 4).
+
+:func:`choose_velocity` samples the admissible velocities of the next step
+(:mod:`.admissible`), costs every candidate against every moving track, the static
+circles, the corridor's side edges, the attractor and the static plan's velocity
+(:mod:`.params` has the cost), and returns the choice as a :class:`VODecision`.
+
+Selection, safety first:
+
+1. A candidate is *blocked* when it is inside a moving track's cone with a time to
+   collision within ``horizon_s``, or when its straight motion reaches a static circle
+   or a corridor edge (grown by the body) within its stopping distance
+   ``v' dt + v'^2 / (2 at_max)`` (held for one period, then braked).
+2. If some candidate is not blocked, the cheapest of those is commanded
+   (``CLEAR`` when no moving cone blocks any candidate, ``AVOIDING`` otherwise).
+3. If every candidate is blocked, the vehicle brakes: the bottom of the speed window
+   (at_max dt below the speed now), steering to the heading whose first collision is
+   the latest (``BRAKING``). Stopping must never be what causes the collision: when a
+   candidate of another speed row delays the first collision by more than
+   ``escape_gain_s`` (a track closing from behind or across), that one is taken
+   (``ESCAPING``).
+
+Side hysteresis: for each engaged track (time to possible collision at the velocity
+held now below ``side_memory_s``, and closing) the decision records on which side the
+chosen relative velocity passes it (+1 the vehicle goes left of it, -1 right). In the
+next decision, candidates that pass a remembered, still engaged track on the other side
+pay ``side_switch_cost``; so a head-on track is passed on the side first chosen unless
+that side becomes blocked (a blocked side is never forced). A track that is passed, or
+no longer closing in soon, is forgotten, so the memory cannot pin the vehicle to a side
+of a far, slowly converging track.
+
+The paper's selection is the unconstrained least cost; the blocking rule above is
+added so that a velocity with a counted collision is never chosen while one without
+exists, whatever the weights.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+
+import numpy as np
+
+from companion.avoid.admissible import AdmissibleSet, admissible_set
+from companion.avoid.cones import edge_hit_times, grown_radius, velocity_obstacles
+from companion.avoid.params import VOParams
+from companion.avoid.profiles import first_collision_s, profile_positions
+from companion.avoid.types import MovingTracks, StaticScene, VehicleModel
+from companion.plan.types import Pose
+
+__all__ = ["VOStatus", "VODecision", "choose_velocity"]
+
+_EMPTY_SCENE = StaticScene()
+
+
+class VOStatus(enum.StrEnum):
+    """What the manoeuvre decided (an expected outcome, not an error)."""
+
+    CLEAR = "clear"  # no moving cone blocks any admissible velocity
+    AVOIDING = "avoiding"  # some are blocked; an unblocked one was chosen
+    BRAKING = "braking"  # all blocked: bottom of the speed window, latest collision
+    ESCAPING = "escaping"  # all blocked, and braking would collide sooner
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class VODecision:
+    """One decision of :func:`choose_velocity`.
+
+    Attributes
+    ----------
+    status : VOStatus
+    speed_m_s : commanded speed (the end of the step), m/s
+    heading_rad : commanded heading, ENU rad
+    yaw_rate_rad_s : heading change / dt, rad/s
+    side : +1 the vehicle passes its most pressing track on the left, -1 right, 0 none
+    min_ttc_s : first collision time of the chosen velocity (any obstacle), s (inf: none)
+    chosen : (row, column) of the choice in the grid
+    grid : the admissible set (for plots)
+    cost : (nt, nr) total cost of each candidate
+    blocked : (nt, nr) bool, candidates with a counted collision
+    ttc_s : (nt, nr) first collision time of each candidate (tracks, circles, edges), s
+    track_ids : (O,) ids of the tracks, in input order
+    track_sides : (O,) int8 side remembered for each track (0: not engaged, or passed)
+    track_ttc_s : (O,) time to collision of the choice with each track, s (inf: none)
+    manoeuvre_ttc_s : (nt, nr) when every candidate is blocked, the first collision of each
+        candidate continued as the manoeuvre it starts (:mod:`.profiles`), s; else (0, 0)
+    reason : short human-readable explanation
+    """
+
+    status: VOStatus
+    speed_m_s: float
+    heading_rad: float
+    yaw_rate_rad_s: float
+    side: int
+    min_ttc_s: float
+    chosen: tuple[int, int]
+    grid: AdmissibleSet
+    cost: np.ndarray
+    blocked: np.ndarray
+    ttc_s: np.ndarray
+    track_ids: np.ndarray
+    track_sides: np.ndarray
+    track_ttc_s: np.ndarray
+    manoeuvre_ttc_s: np.ndarray
+    reason: str = ""
+
+    @property
+    def velocity_m_s(self) -> np.ndarray:
+        """Commanded velocity (east, north), m/s."""
+        return self.speed_m_s * np.array([math.cos(self.heading_rad), math.sin(self.heading_rad)])
+
+
+def _tpc_now(distance_m, radii_m, closing_m_s) -> np.ndarray:
+    """(O,) time to possible collision at the velocity held now, s (inf: no relative motion)."""
+    gap = np.maximum(np.asarray(distance_m) - radii_m, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(closing_m_s > 1e-9, gap / np.maximum(closing_m_s, 1e-9), np.inf)
+
+
+def _urgency(tpc_s, horizon_s: float) -> np.ndarray:
+    """(O,) weight min(1, H / tpc) of each obstacle (the paper's 1 / tpc, capped)."""
+    with np.errstate(divide="ignore"):
+        return np.minimum(1.0, horizon_s / np.maximum(tpc_s, 1e-12))
+
+
+def _cone_cost(cones, urgency, c_in: float, c_out: float, margin_scale: float) -> np.ndarray:
+    """(C, O) cost of each candidate against each obstacle (see :mod:`.params`)."""
+    theta = cones.margin_rad / margin_scale
+    shape = np.where(theta >= 0.0, c_out * np.exp(-np.maximum(theta, 0.0)), c_out - c_in * theta)
+    return shape * urgency[None, :]
+
+
+def _distance_to_segments(point_m: np.ndarray, edges_m: np.ndarray) -> np.ndarray:
+    """(E,) distance from a point to each segment, m."""
+    p0 = edges_m[:, 0, :]
+    seg = edges_m[:, 1, :] - p0
+    r = point_m[None, :] - p0
+    q = np.clip((r * seg).sum(axis=1) / np.maximum((seg * seg).sum(axis=1), 1e-12), 0.0, 1.0)
+    d = r - q[:, None] * seg
+    return np.hypot(d[:, 0], d[:, 1])
+
+
+def _previous_sides(previous: VODecision | None, ids: np.ndarray) -> np.ndarray:
+    """The side remembered for each current track id (0 if none)."""
+    out = np.zeros(ids.shape[0], np.int8)
+    if previous is None or previous.track_ids.size == 0 or ids.size == 0:
+        return out
+    order = np.argsort(previous.track_ids, kind="stable")
+    sorted_ids = previous.track_ids[order]
+    pos = np.clip(np.searchsorted(sorted_ids, ids), 0, sorted_ids.size - 1)
+    hit = sorted_ids[pos] == ids
+    out[hit] = previous.track_sides[order[pos[hit]]]
+    return out
+
+
+def choose_velocity(
+    pose: Pose,
+    vehicle: VehicleModel,
+    tracks: MovingTracks,
+    *,
+    attractor_m,
+    desired_velocity_m_s,
+    scene: StaticScene = _EMPTY_SCENE,
+    previous: VODecision | None = None,
+    params: VOParams | None = None,
+) -> VODecision:
+    """The velocity for the next decision period among moving tracks (paper Sec. 4).
+
+    Parameters
+    ----------
+    pose : Pose
+        Vehicle position (m), heading (ENU rad) and speed (m/s) now.
+    vehicle : VehicleModel
+        Limits (v_max, at_max, ar_max, yaw rate) and body radius (half diagonal), m.
+    tracks : MovingTracks
+        Moving obstacles: centres, radii, velocities, position sigmas, ids.
+    attractor_m : (2,) array_like
+        Midpoint of the current cell's leaving barricade, or the goal in the last cell, m.
+    desired_velocity_m_s : (2,) array_like
+        The static plan's velocity here (speed along its tangent), m/s.
+    scene : StaticScene
+        Static circles and the corridor's side edges.
+    previous : VODecision, optional
+        The last decision (side hysteresis follows the tracks by id).
+    params : VOParams, optional
+        Grid, horizon, margins and weights (defaults if omitted).
+
+    Returns
+    -------
+    VODecision
+    """
+    p = params if params is not None else VOParams()
+    for name in ("x_m", "y_m", "heading_rad", "speed_m_s"):
+        if not math.isfinite(getattr(pose, name)):
+            raise ValueError(f"pose.{name} must be finite, got {getattr(pose, name)!r}")
+    dt, horizon = p.dt_s, p.horizon_s
+    grid = admissible_set(
+        pose.speed_m_s,
+        pose.heading_rad,
+        vehicle,
+        n_speed=p.n_speed,
+        n_heading=p.n_heading,
+        dt_s=dt,
+        v_min_m_s=p.v_min_m_s,
+    )
+    nt, nr = grid.shape
+    v = grid.velocities_m_s.reshape(-1, 2)
+    speed = np.repeat(grid.speeds_m_s, nr)
+    a = np.array([pose.x_m, pose.y_m])
+    v_max = vehicle.max_speed_m_s
+
+    # -- moving tracks
+    radii = grown_radius(
+        tracks.radii_m, vehicle.body_radius_m, p.safety_margin_m, tracks.sigmas_m, p.sigma_factor
+    )
+    cones = velocity_obstacles(a, v, tracks.centers_m, radii, tracks.velocities_m_s)
+    counted = cones.inside & (cones.tc_s <= horizon)  # (C, O)
+    blocked_moving = counted.any(axis=1)
+    v_now = max(pose.speed_m_s, 0.0) * np.array(
+        [math.cos(pose.heading_rad), math.sin(pose.heading_rad)]
+    )
+    rel_now = v_now[None, :] - tracks.velocities_m_s
+    tpc_now = _tpc_now(cones.distance_m, radii, np.hypot(rel_now[:, 0], rel_now[:, 1]))
+    urgency = _urgency(tpc_now, horizon)
+    cost = _cone_cost(cones, urgency, p.weight_inside, p.weight_outside, p.margin_scale_rad).sum(
+        axis=1
+    )
+    ttc = cones.tc_s.min(axis=1, initial=np.inf)
+
+    # -- side hysteresis
+    # a track is engaged while it could be met soon; only then is its side held
+    engaged = tpc_now <= p.side_memory_s
+    prev_sides = np.where(engaged, _previous_sides(previous, tracks.ids), 0)
+    if p.side_switch_cost > 0 and np.any(prev_sides):
+        switched = cones.approaching & (cones.side == -prev_sides[None, :]) & (prev_sides != 0)
+        cost = cost + p.side_switch_cost * switched.sum(axis=1)
+
+    # -- static circles and corridor edges: blocked within the stopping distance
+    at = vehicle.max_tangential_accel_m_s2
+    t_stop = dt + speed / (2.0 * at)  # time at speed v' covering v' dt + v'^2 / (2 at)
+    blocked = blocked_moving.copy()
+    circles = scene.circles_m
+    r_s = np.zeros(0)
+    if circles.shape[0]:
+        r_s = grown_radius(circles[:, 2], vehicle.body_radius_m, p.safety_margin_m)
+        sc = velocity_obstacles(a, v, circles[:, :2], r_s)
+        blocked |= (sc.inside & (sc.tc_s <= t_stop[:, None])).any(axis=1)
+        u_s = _urgency(_tpc_now(sc.distance_m, r_s, float(np.hypot(*v_now))), horizon)
+        cost = cost + p.weight_static * _cone_cost(
+            sc, u_s, p.weight_inside, p.weight_outside, p.margin_scale_rad
+        ).sum(axis=1)
+        ttc = np.minimum(ttc, sc.tc_s.min(axis=1))
+    edges = scene.edges_m
+    if edges.shape[0]:
+        # the body is narrower along a wall than across it: the clearance each candidate
+        # needs depends on its heading against each edge (C, E)
+        edge_dir = scene.edge_directions_rad
+        need = np.maximum(
+            vehicle.half_extent_m(grid.headings_rad.reshape(-1, 1) - edge_dir[None, :])
+            - scene.edge_offset_m,
+            0.0,
+        )
+        te = edge_hit_times(a, v, edges, need + p.safety_margin_m)
+        blocked |= (te <= t_stop[:, None]).any(axis=1)
+        # turning on the spot must not swing the body into an edge's margin either
+        need_now = np.maximum(
+            vehicle.half_extent_m(pose.heading_rad - edge_dir) - scene.edge_offset_m, 0.0
+        )
+        d_now = _distance_to_segments(a, edges)
+        swings = (d_now[None, :] < need + p.safety_margin_m) & (need > need_now[None, :] + 1e-9)
+        blocked |= swings.any(axis=1)
+        with np.errstate(divide="ignore"):
+            je = np.where(te <= horizon, horizon / np.maximum(te, dt) - 1.0, 0.0)
+        cost = cost + p.weight_corridor * je.sum(axis=1)
+        ttc = np.minimum(ttc, te.min(axis=1))
+
+    # -- attraction and deviation
+    to_goal = np.asarray(attractor_m, float).reshape(2) - a
+    dist_goal = math.hypot(to_goal[0], to_goal[1])
+    v_des = np.asarray(desired_velocity_m_s, float).reshape(1, 2)
+    if dist_goal > 1e-9 and p.weight_attraction > 0:
+        # progress toward the attractor, no credit beyond the plan's speed
+        u = to_goal / dist_goal
+        cap = math.hypot(v_des[0, 0], v_des[0, 1])
+        cost = cost - p.weight_attraction * np.minimum(v @ u, cap) / v_max
+    if p.weight_deviation > 0:
+        dv = v - v_des
+        cost = cost + p.weight_deviation * np.hypot(dv[:, 0], dv[:, 1]) / v_max
+
+    # -- selection
+    manoeuvre_ttc = np.zeros((0, 0))
+    if not blocked.all():
+        k = int(np.argmin(np.where(blocked, np.inf, cost)))
+        if blocked_moving.any():
+            status, reason = VOStatus.AVOIDING, "least cost outside every counted cone"
+        else:
+            status, reason = VOStatus.CLEAR, "no moving cone reaches the admissible set"
+    else:
+        # every candidate collides: judge each as the manoeuvre it starts (braking to a
+        # stop, holding, accelerating away) by its first collision over the horizon
+        times = np.arange(1, int(math.ceil(horizon / dt)) + 1) * dt
+        unit = grid.heading_offsets_rad / np.maximum(grid.omega_max_rad_s * dt, 1e-12)[:, None]
+        go_after = np.zeros((nt, nr), bool)
+        go_after[0] = unit[0] != 0.0  # the braking row: turn away, then pull off
+        pts, psi = profile_positions(
+            a,
+            max(pose.speed_m_s, 0.0),
+            pose.heading_rad,
+            speed,
+            unit.reshape(-1),
+            dt_s=dt,
+            n_steps=len(times),
+            v_lo=min(p.v_min_m_s, v_max),
+            v_hi=v_max,
+            max_tangential_accel_m_s2=at,
+            max_radial_accel_m_s2=vehicle.max_radial_accel_m_s2,
+            max_yaw_rate_rad_s=vehicle.max_yaw_rate_rad_s,
+            turn_cap_rad=p.escape_turn_rad,
+            go_after_turn=go_after.reshape(-1),
+        )
+        # judged against the body itself (no margin, no sigma): in an emergency the margins
+        # are what may be given up; the margins break ties between real-collision times
+        if edges.shape[0]:
+            across = psi[:, None, :] - scene.edge_directions_rad[None, :, None]  # (C, E, K)
+            edge_need = np.maximum(vehicle.half_extent_m(across) - scene.edge_offset_m, 0.0)
+        else:
+            edge_need = 0.0
+        hard = first_collision_s(
+            pts,
+            times,
+            tracks.centers_m,
+            tracks.radii_m + vehicle.body_radius_m,
+            tracks.velocities_m_s,
+            circles[:, :2],
+            circles[:, 2] + vehicle.body_radius_m,
+            edges,
+            edge_need,
+        )
+        soft = first_collision_s(
+            pts,
+            times,
+            tracks.centers_m,
+            radii,
+            tracks.velocities_m_s,
+            circles[:, :2],
+            r_s,
+            edges,
+            edge_need + p.safety_margin_m,
+        )
+        turn = np.abs(grid.heading_offsets_rad.reshape(-1))
+        row = np.repeat(np.arange(nt), nr)
+        # latest real collision, then latest margin violation, then least cost, then the
+        # least turn (a stopped vehicle's headings all tie); lexsort: last key is primary
+        kb = int(np.lexsort((turn[:nr], cost[:nr], -soft[:nr], -hard[:nr]))[0])  # brake
+        ka = int(np.lexsort((turn, cost, row, -soft, -hard))[0])
+        man = hard
+        manoeuvre_ttc = man.reshape(nt, nr)
+        if man[ka] > man[kb] + p.escape_gain_s:
+            k, status = ka, VOStatus.ESCAPING
+            reason = (
+                f"every velocity collides; braking would within {man[kb]:.1f} s, "
+                f"this one not before {man[ka]:.1f} s"
+            )
+        else:
+            k, status = kb, VOStatus.BRAKING
+            reason = f"every velocity collides; braking, first collision in {man[kb]:.1f} s"
+
+    # -- sides to remember
+    keep = engaged & cones.approaching[k]
+    sides = np.where(keep, cones.side[k], 0).astype(np.int8)
+    side = 0
+    if np.any(sides):
+        tpc_k = np.where(sides != 0, cones.tpc_s[k], np.inf)
+        side = int(sides[int(np.argmin(tpc_k))])
+
+    i, j = divmod(k, nr)
+    offset = float(grid.heading_offsets_rad[i, j])
+    return VODecision(
+        status=status,
+        speed_m_s=float(grid.speeds_m_s[i]),
+        heading_rad=float(grid.headings_rad[i, j]),
+        yaw_rate_rad_s=offset / dt,
+        side=side,
+        min_ttc_s=float(ttc[k]),
+        chosen=(i, j),
+        grid=grid,
+        cost=cost.reshape(nt, nr),
+        blocked=blocked.reshape(nt, nr),
+        ttc_s=ttc.reshape(nt, nr),
+        track_ids=tracks.ids,
+        track_sides=sides,
+        track_ttc_s=cones.tc_s[k].copy(),
+        manoeuvre_ttc_s=manoeuvre_ttc,
+        reason=reason,
+    )

@@ -1,0 +1,130 @@
+"""First collision along a manoeuvre held beyond one step (the brake rule's judge).
+
+A cone assumes the candidate velocity is held for ever. When every candidate is
+blocked, that is the wrong question: a vehicle that brakes keeps braking to a stop, one
+that accelerates away keeps accelerating, one that turns keeps turning. Here each
+candidate is continued as the manoeuvre it starts: its speed changes at the candidate's
+own rate ``(v' - v) / dt`` (at most at_max) until ``v_lo`` or ``v_hi``, then holds; its
+heading turns at the candidate's yaw rate ``dpsi / dt``, cut to ``ar_max / v(t)`` as the
+speed grows, until it has turned ``turn_cap_rad``, then goes straight. So a stopped
+vehicle facing a wall can judge "turn away while pulling off" against "stay put".
+The path is integrated every ``dt_s`` up to the horizon (midpoint rule) and its first
+collision with the moving tracks (moving at their velocities), the static circles and
+the corridor edges is found at those samples: a collision shorter than one sample can
+be missed, so the radii must exceed the distance covered in one sample.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["profile_positions", "first_collision_s"]
+
+
+def profile_positions(
+    position_m,
+    speed_m_s: float,
+    heading_rad: float,
+    target_speeds_m_s,
+    steer_fractions,
+    *,
+    dt_s: float,
+    n_steps: int,
+    v_lo: float,
+    v_hi: float,
+    max_tangential_accel_m_s2: float,
+    max_radial_accel_m_s2: float,
+    max_yaw_rate_rad_s: float,
+    turn_cap_rad: float,
+    go_after_turn=None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (C, K, 2) and headings (C, K) of C manoeuvres at the times ``dt_s * (1..K)``.
+
+    Candidate ``c`` starts at ``speed_m_s`` and ``heading_rad``. Its speed changes at
+    ``(target_speeds_m_s[c] - speed_m_s) / dt_s`` until ``v_lo`` or ``v_hi``; it steers
+    at ``steer_fractions[c]`` (in [-1, 1]) of the yaw rate allowed at its speed,
+    ``min(yaw_rate_max, ar_max / v)`` (so braking tightens the turn), until it has turned
+    ``turn_cap_rad``, then goes straight. Where ``go_after_turn[c]`` is set (a braking
+    candidate that steers), it accelerates at at_max once that turn is done: "turn away,
+    then pull off", the way out for a vehicle stopped facing a wall.
+    """
+    t = np.arange(0, n_steps + 1) * dt_s  # (K+1,) with t = 0
+    vt = np.asarray(target_speeds_m_s, float).reshape(-1, 1)
+    frac = np.clip(np.asarray(steer_fractions, float).reshape(-1, 1), -1.0, 1.0)
+    v0 = float(speed_m_s)
+    acc = (vt - v0) / dt_s
+    speed = np.clip(v0 + acc * t[None, :], min(v_lo, v0), max(v_hi, v0))  # (C, K+1)
+    allowed = np.minimum(max_yaw_rate_rad_s, max_radial_accel_m_s2 / np.maximum(speed, 1e-6))
+    rate = frac * allowed
+    turned = np.zeros_like(rate)
+    turned[:, 1:] = np.cumsum(0.5 * (rate[:, 1:] + rate[:, :-1]) * dt_s, axis=1)
+    done = np.abs(turned) >= turn_cap_rad
+    turned = np.clip(turned, -turn_cap_rad, turn_cap_rad)
+    if go_after_turn is not None:
+        go = np.asarray(go_after_turn, bool).reshape(-1, 1) & done
+        first = np.where(go.any(axis=1), np.argmax(go, axis=1), t.size)  # (C,)
+        t_go = np.where(first < t.size, t[np.minimum(first, t.size - 1)], np.inf)[:, None]
+        v_go = np.take_along_axis(speed, np.minimum(first, t.size - 1)[:, None], axis=1)
+        pull = np.minimum(v_hi, v_go + max_tangential_accel_m_s2 * (t[None, :] - t_go))
+        speed = np.where(t[None, :] > t_go, np.maximum(speed, pull), speed)
+    psi = heading_rad + turned
+    ds = 0.5 * (speed[:, 1:] + speed[:, :-1]) * dt_s
+    pm = 0.5 * (psi[:, 1:] + psi[:, :-1])
+    a = np.asarray(position_m, float)
+    out = np.empty(ds.shape + (2,))
+    out[..., 0] = a[0] + np.cumsum(ds * np.cos(pm), axis=1)
+    out[..., 1] = a[1] + np.cumsum(ds * np.sin(pm), axis=1)
+    return out, psi[:, 1:]
+
+
+def first_collision_s(
+    points_m,
+    times_s,
+    centers_m,
+    radii_m,
+    velocities_m_s,
+    circles_m=None,
+    circle_radii_m=None,
+    edges_m=None,
+    edge_clearance_m=0.0,
+) -> np.ndarray:
+    """First sampled time each path (C, K, 2) comes within a grown obstacle; inf if never.
+
+    Parameters
+    ----------
+    points_m : (C, K, 2) positions at ``times_s`` (K,), m
+    centers_m, radii_m, velocities_m_s : moving tracks (O, 2), grown radii (O,), (O, 2)
+    circles_m, circle_radii_m : static centres (S, 2) and grown radii (S,), optional
+    edges_m : (E, 2, 2) corridor edges, optional; ``edge_clearance_m`` their clearance, m (a
+        float, or an array broadcast to (C, E, K): it may depend on the heading)
+    """
+    t = np.asarray(times_s, float)
+    px, py = points_m[..., 0], points_m[..., 1]  # (C, K)
+    hit = np.zeros(px.shape, bool)
+    c = np.asarray(centers_m, float).reshape(-1, 2)
+    if c.shape[0]:
+        v = np.asarray(velocities_m_s, float).reshape(-1, 2)
+        bx = c[:, 0:1] + v[:, 0:1] * t[None, :]  # (O, K)
+        by = c[:, 1:2] + v[:, 1:2] * t[None, :]
+        r = np.asarray(radii_m, float).reshape(-1, 1)
+        d2 = (px[:, None, :] - bx[None]) ** 2 + (py[:, None, :] - by[None]) ** 2
+        hit |= (d2 <= (r * r)[None]).any(axis=1)
+    if circles_m is not None and len(circles_m) and len(circle_radii_m):
+        s = np.asarray(circles_m, float).reshape(-1, 2)
+        rs = np.asarray(circle_radii_m, float).reshape(-1)
+        d2 = (px[:, None, :] - s[None, :, 0:1]) ** 2 + (py[:, None, :] - s[None, :, 1:2]) ** 2
+        hit |= (d2 <= (rs * rs)[None, :, None]).any(axis=1)
+    if edges_m is not None and len(edges_m):
+        e = np.asarray(edges_m, float).reshape(-1, 2, 2)
+        p0 = e[:, 0, :]
+        seg = e[:, 1, :] - p0
+        ll = np.maximum((seg * seg).sum(axis=1), 1e-12)
+        rx = px[:, None, :] - p0[None, :, 0:1]  # (C, E, K)
+        ry = py[:, None, :] - p0[None, :, 1:2]
+        q = np.clip((rx * seg[None, :, 0:1] + ry * seg[None, :, 1:2]) / ll[None, :, None], 0, 1)
+        dx = rx - q * seg[None, :, 0:1]
+        dy = ry - q * seg[None, :, 1:2]
+        clear = np.asarray(edge_clearance_m, float)
+        hit |= (dx * dx + dy * dy < clear * clear).any(axis=1)
+    first = np.where(hit.any(axis=1), t[np.argmax(hit, axis=1)], np.inf)
+    return first
