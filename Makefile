@@ -30,6 +30,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/plan.py
 	$(BIN)/python bench/sitl.py
 	$(BIN)/python bench/loop.py
+	$(BIN)/python bench/avoid_decision.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info out

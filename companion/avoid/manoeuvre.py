@@ -52,6 +52,7 @@ from companion.plan.types import Pose
 __all__ = ["VOStatus", "VODecision", "choose_velocity"]
 
 _EMPTY_SCENE = StaticScene()
+_DEFAULT_PARAMS = VOParams()
 
 
 class VOStatus(enum.StrEnum):
@@ -83,8 +84,9 @@ class VODecision:
     track_ids : (O,) ids of the tracks, in input order
     track_sides : (O,) int8 side remembered for each track (0: not engaged, or passed)
     track_ttc_s : (O,) time to collision of the choice with each track, s (inf: none)
-    manoeuvre_ttc_s : (nt, nr) when every candidate is blocked, the first collision of each
-        candidate continued as the manoeuvre it starts (:mod:`.profiles`), s; else (0, 0)
+    manoeuvre_ttc_s : (nt, nr) when every candidate is blocked, the first real collision of
+        the candidates of the braking, middle and fastest rows continued as the manoeuvres
+        they start (:mod:`.profiles`), s (NaN in the rows not judged); else shape (0, 0)
     reason : short human-readable explanation
     """
 
@@ -141,6 +143,36 @@ def _distance_to_segments(point_m: np.ndarray, edges_m: np.ndarray) -> np.ndarra
     return np.hypot(d[:, 0], d[:, 1])
 
 
+def _through_the_cone(
+    a, v, v_now, tracks: MovingTracks, radii, memory_s: float, remembered
+) -> np.ndarray:
+    """(C, O) the change of relative velocity from now to the candidate crosses the cone.
+
+    Changing sides (passing left of a track instead of right) is only a flip-flop risk when
+    the relative velocity w swings across the line of sight *in front* of the vehicle,
+    through the cone; swinging round behind, or through w = 0 (slowing to let a track that
+    paces the vehicle draw ahead), crosses no cone and is free. The straight change from
+    w_now to w_cand meets the line of sight at w*; it counts when w* closes in on the track
+    fast enough to meet it within ``memory_s``. A relative velocity on the line of sight
+    now (no side yet) counts as on the remembered side.
+    """
+    b = tracks.centers_m
+    lx, ly = b[:, 0] - a[0], b[:, 1] - a[1]
+    dist = np.hypot(lx, ly)
+    lx, ly = lx / np.maximum(dist, 1e-12), ly / np.maximum(dist, 1e-12)
+    wnx = v_now[0] - tracks.velocities_m_s[:, 0]  # (O,)
+    wny = v_now[1] - tracks.velocities_m_s[:, 1]
+    wcx = v[:, 0:1] - tracks.velocities_m_s[None, :, 0]  # (C, O)
+    wcy = v[:, 1:2] - tracks.velocities_m_s[None, :, 1]
+    c_now = lx * wny - ly * wnx
+    c_cand = lx * wcy - ly * wcx
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.clip(c_now / (c_now - c_cand), 0.0, 1.0)
+    closing = (lx * wnx + ly * wny) + s * ((lx * wcx + ly * wcy) - (lx * wnx + ly * wny))
+    gap = np.maximum(dist - radii, 0.0)
+    return (c_now * remembered >= 0) & (c_cand * remembered < 0) & (closing * memory_s > gap)
+
+
 def _previous_sides(previous: VODecision | None, ids: np.ndarray) -> np.ndarray:
     """The side remembered for each current track id (0 if none)."""
     out = np.zeros(ids.shape[0], np.int8)
@@ -190,7 +222,7 @@ def choose_velocity(
     -------
     VODecision
     """
-    p = params if params is not None else VOParams()
+    p = params if params is not None else _DEFAULT_PARAMS
     for name in ("x_m", "y_m", "heading_rad", "speed_m_s"):
         if not math.isfinite(getattr(pose, name)):
             raise ValueError(f"pose.{name} must be finite, got {getattr(pose, name)!r}")
@@ -233,7 +265,8 @@ def choose_velocity(
     engaged = tpc_now <= p.side_memory_s
     prev_sides = np.where(engaged, _previous_sides(previous, tracks.ids), 0)
     if p.side_switch_cost > 0 and np.any(prev_sides):
-        switched = cones.approaching & (cones.side == -prev_sides[None, :]) & (prev_sides != 0)
+        switched = _through_the_cone(a, v, v_now, tracks, radii, p.side_memory_s, prev_sides)
+        switched &= prev_sides != 0
         cost = cost + p.side_switch_cost * switched.sum(axis=1)
 
     # -- static circles and corridor edges: blocked within the stopping distance
@@ -263,12 +296,13 @@ def choose_velocity(
         )
         te = edge_hit_times(a, v, edges, need + p.safety_margin_m)
         blocked |= (te <= t_stop[:, None]).any(axis=1)
-        # turning on the spot must not swing the body into an edge's margin either
+        # turning on the spot must not swing a corner onto an edge (into its margin is
+        # allowed: a vehicle stopped in the margin facing a wall must be able to turn away)
         need_now = np.maximum(
             vehicle.half_extent_m(pose.heading_rad - edge_dir) - scene.edge_offset_m, 0.0
         )
         d_now = _distance_to_segments(a, edges)
-        swings = (d_now[None, :] < need + p.safety_margin_m) & (need > need_now[None, :] + 1e-9)
+        swings = (d_now[None, :] < need) & (need > need_now[None, :] + 1e-9)
         blocked |= swings.any(axis=1)
         with np.errstate(divide="ignore"):
             je = np.where(te <= horizon, horizon / np.maximum(te, dt) - 1.0, 0.0)
@@ -288,6 +322,11 @@ def choose_velocity(
         dv = v - v_des
         cost = cost + p.weight_deviation * np.hypot(dv[:, 0], dv[:, 1]) / v_max
 
+    # a stopped vehicle's candidates all cost the same whatever their heading: break such
+    # ties toward the plan's direction (1e-6 does not change any other choice)
+    psi_des = math.atan2(v_des[0, 1], v_des[0, 0]) if np.any(v_des) else pose.heading_rad
+    cost = cost + 1e-6 * (1.0 - np.cos(grid.headings_rad.reshape(-1) - psi_des))
+
     # -- selection
     manoeuvre_ttc = np.zeros((0, 0))
     if not blocked.all():
@@ -297,8 +336,11 @@ def choose_velocity(
         else:
             status, reason = VOStatus.CLEAR, "no moving cone reaches the admissible set"
     else:
-        # every candidate collides: judge each as the manoeuvre it starts (braking to a
-        # stop, holding, accelerating away) by its first collision over the horizon
+        # every candidate collides: judge the braking, holding and fastest rows as the
+        # manoeuvres they start (brake to a stop / hold / accelerate away, each steering
+        # on) by their first collision over the horizon
+        rows = np.unique([0, nt // 2, nt - 1])
+        sel = (rows[:, None] * nr + np.arange(nr)[None, :]).reshape(-1)
         times = np.arange(1, int(math.ceil(horizon / dt)) + 1) * dt
         unit = grid.heading_offsets_rad / np.maximum(grid.omega_max_rad_s * dt, 1e-12)[:, None]
         go_after = np.zeros((nt, nr), bool)
@@ -307,8 +349,8 @@ def choose_velocity(
             a,
             max(pose.speed_m_s, 0.0),
             pose.heading_rad,
-            speed,
-            unit.reshape(-1),
+            speed[sel],
+            unit.reshape(-1)[sel],
             dt_s=dt,
             n_steps=len(times),
             v_lo=min(p.v_min_m_s, v_max),
@@ -317,45 +359,37 @@ def choose_velocity(
             max_radial_accel_m_s2=vehicle.max_radial_accel_m_s2,
             max_yaw_rate_rad_s=vehicle.max_yaw_rate_rad_s,
             turn_cap_rad=p.escape_turn_rad,
-            go_after_turn=go_after.reshape(-1),
+            go_after_turn=go_after.reshape(-1)[sel],
         )
         # judged against the body itself (no margin, no sigma): in an emergency the margins
         # are what may be given up; the margins break ties between real-collision times
         if edges.shape[0]:
-            across = psi[:, None, :] - scene.edge_directions_rad[None, :, None]  # (C, E, K)
+            across = psi[:, None, :] - scene.edge_directions_rad[None, :, None]  # (C', E, K)
             edge_need = np.maximum(vehicle.half_extent_m(across) - scene.edge_offset_m, 0.0)
         else:
             edge_need = 0.0
-        hard = first_collision_s(
+        hard, soft = first_collision_s(
             pts,
             times,
             tracks.centers_m,
-            tracks.radii_m + vehicle.body_radius_m,
+            np.stack([tracks.radii_m + vehicle.body_radius_m, radii]),
             tracks.velocities_m_s,
             circles[:, :2],
-            circles[:, 2] + vehicle.body_radius_m,
+            np.stack([circles[:, 2] + vehicle.body_radius_m, r_s]),
             edges,
-            edge_need,
+            (edge_need, edge_need + p.safety_margin_m),
         )
-        soft = first_collision_s(
-            pts,
-            times,
-            tracks.centers_m,
-            radii,
-            tracks.velocities_m_s,
-            circles[:, :2],
-            r_s,
-            edges,
-            edge_need + p.safety_margin_m,
-        )
-        turn = np.abs(grid.heading_offsets_rad.reshape(-1))
-        row = np.repeat(np.arange(nt), nr)
+        turn = np.abs(grid.heading_offsets_rad.reshape(-1))[sel]
+        row = np.repeat(rows, nr)
         # latest real collision, then latest margin violation, then least cost, then the
         # least turn (a stopped vehicle's headings all tie); lexsort: last key is primary
-        kb = int(np.lexsort((turn[:nr], cost[:nr], -soft[:nr], -hard[:nr]))[0])  # brake
-        ka = int(np.lexsort((turn, cost, row, -soft, -hard))[0])
-        man = hard
+        c_sel = cost[sel]
+        kb = int(np.lexsort((turn[:nr], c_sel[:nr], -soft[:nr], -hard[:nr]))[0])  # brake
+        ka = int(np.lexsort((turn, c_sel, row, -soft, -hard))[0])
+        man = np.full(nt * nr, np.nan)
+        man[sel] = hard
         manoeuvre_ttc = man.reshape(nt, nr)
+        kb, ka = int(sel[kb]), int(sel[ka])
         if man[ka] > man[kb] + p.escape_gain_s:
             k, status = ka, VOStatus.ESCAPING
             reason = (

@@ -90,30 +90,45 @@ def first_collision_s(
 ) -> np.ndarray:
     """First sampled time each path (C, K, 2) comes within a grown obstacle; inf if never.
 
+    Several sets of radii (levels, e.g. the body alone and the body with its margins) are
+    judged in one pass over the distances.
+
     Parameters
     ----------
     points_m : (C, K, 2) positions at ``times_s`` (K,), m
-    centers_m, radii_m, velocities_m_s : moving tracks (O, 2), grown radii (O,), (O, 2)
-    circles_m, circle_radii_m : static centres (S, 2) and grown radii (S,), optional
-    edges_m : (E, 2, 2) corridor edges, optional; ``edge_clearance_m`` their clearance, m (a
-        float, or an array broadcast to (C, E, K): it may depend on the heading)
+    centers_m, velocities_m_s : moving tracks (O, 2) and their velocities (O, 2)
+    radii_m : (L, O) radii of the tracks at each of L levels, m
+    circles_m : (S, 2) static centres, optional; ``circle_radii_m`` (L, S) their radii
+    edges_m : (E, 2, 2) corridor edges, optional; ``edge_clearance_m`` their clearance at
+        each level, m: a sequence of L floats or arrays broadcast to (C, E, K) (it may
+        depend on the heading)
+
+    Returns
+    -------
+    (L, C) ndarray
+        First time, s, per level and path.
     """
     t = np.asarray(times_s, float)
     px, py = points_m[..., 0], points_m[..., 1]  # (C, K)
-    hit = np.zeros(px.shape, bool)
+    radii = np.atleast_2d(np.asarray(radii_m, float))
+    n_levels = radii.shape[0]
+    hit = np.zeros((n_levels,) + px.shape, bool)
     c = np.asarray(centers_m, float).reshape(-1, 2)
     if c.shape[0]:
         v = np.asarray(velocities_m_s, float).reshape(-1, 2)
         bx = c[:, 0:1] + v[:, 0:1] * t[None, :]  # (O, K)
         by = c[:, 1:2] + v[:, 1:2] * t[None, :]
-        r = np.asarray(radii_m, float).reshape(-1, 1)
-        d2 = (px[:, None, :] - bx[None]) ** 2 + (py[:, None, :] - by[None]) ** 2
-        hit |= (d2 <= (r * r)[None]).any(axis=1)
-    if circles_m is not None and len(circles_m) and len(circle_radii_m):
+        d2 = (px[:, None, :] - bx[None]) ** 2 + (py[:, None, :] - by[None]) ** 2  # (C, O, K)
+        for lvl in range(n_levels):
+            r = radii[lvl][None, :, None]
+            hit[lvl] |= (d2 <= r * r).any(axis=1)
+    if circles_m is not None and len(circles_m):
         s = np.asarray(circles_m, float).reshape(-1, 2)
-        rs = np.asarray(circle_radii_m, float).reshape(-1)
+        rs = np.atleast_2d(np.asarray(circle_radii_m, float))
         d2 = (px[:, None, :] - s[None, :, 0:1]) ** 2 + (py[:, None, :] - s[None, :, 1:2]) ** 2
-        hit |= (d2 <= (rs * rs)[None, :, None]).any(axis=1)
+        for lvl in range(n_levels):
+            r = rs[lvl][None, :, None]
+            hit[lvl] |= (d2 <= r * r).any(axis=1)
     if edges_m is not None and len(edges_m):
         e = np.asarray(edges_m, float).reshape(-1, 2, 2)
         p0 = e[:, 0, :]
@@ -124,7 +139,8 @@ def first_collision_s(
         q = np.clip((rx * seg[None, :, 0:1] + ry * seg[None, :, 1:2]) / ll[None, :, None], 0, 1)
         dx = rx - q * seg[None, :, 0:1]
         dy = ry - q * seg[None, :, 1:2]
-        clear = np.asarray(edge_clearance_m, float)
-        hit |= (dx * dx + dy * dy < clear * clear).any(axis=1)
-    first = np.where(hit.any(axis=1), t[np.argmax(hit, axis=1)], np.inf)
-    return first
+        d2 = dx * dx + dy * dy
+        for lvl in range(n_levels):
+            clear = np.asarray(edge_clearance_m[lvl], float)
+            hit[lvl] |= (d2 < clear * clear).any(axis=1)
+    return np.where(hit.any(axis=2), t[np.argmax(hit, axis=2)], np.inf)

@@ -166,20 +166,24 @@ def test_corridor_edge_blocks_heading_into_it_not_along_it():
 
 
 def test_stopped_inside_a_margin_is_free_to_leave_but_not_to_swing_into_the_wall():
-    # stopped parallel to a wall 1.2 m away: inside its margin (1.0 + 0.3) without touching.
-    # Leaving is free; turning on the spot toward it would swing a corner into the margin
-    # (the body needs 1.5 |sin a| + 1.0 |cos a| across the wall at heading a)
-    wall = np.array([[[-50.0, 1.2], [150.0, 1.2]]])
+    # stopped parallel to a wall 1.1 m away: inside its margin (1.0 + 0.3), not touching.
+    # Turning on the spot by d swings the body to 1.5 |sin d| + 1.0 |cos d| across the wall:
+    # past 1.1 m (d > 0.067 rad) a corner would touch it, so those turns are blocked; smaller
+    # ones, and driving off along the wall or away from it, are not
+    wall = np.array([[[-50.0, 1.1], [150.0, 1.1]]])
     d = decide(
         Pose(0, 0, 0.0, 0.0),
         MovingTracks.empty(),
         scene=StaticScene(edges_m=wall),
         desired=(2.0, -1.0),
     )
-    turning = np.abs(d.grid.heading_offsets_rad) > 0
-    assert d.blocked[turning].all()  # either way: |sin| grows, the body sweeps wider
-    assert not d.blocked[~turning].any()  # straight on along the wall, or staying, is fine
-    assert d.speed_m_s > 0 and d.heading_rad == 0.0
+    offsets = d.grid.heading_offsets_rad[0]  # the row that stays stopped (v' = 0)
+    touches = 1.5 * np.abs(np.sin(offsets)) + np.abs(np.cos(offsets)) > 1.1
+    assert touches.any() and not touches.all()
+    np.testing.assert_array_equal(d.blocked[0], touches)
+    away = d.grid.heading_offsets_rad[1:] < 0  # moving off, turning away from the wall
+    assert not d.blocked[1:][away & (d.grid.heading_offsets_rad[1:] > -0.06)].any()
+    assert d.speed_m_s > 0 and d.heading_rad <= 0.0
 
 
 def test_a_circle_is_kept_off_by_half_the_diagonal():
