@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -110,14 +111,17 @@ def measure(n_tracks: int, repeat: int, n_scenes: int = 64) -> dict:
     pool = scenes(n_tracks, n_scenes)
     for t in pool[:4]:
         _decide(t)  # warm up
-    times, emergency = [], 0
+    times, judged = [], []
     for i in range(repeat):
         tracks = pool[i % n_scenes]
         t0 = time.perf_counter()
         d = _decide(tracks)
         times.append(time.perf_counter() - t0)
-        emergency += d.status in (VOStatus.BRAKING, VOStatus.ESCAPING)
+        judged.append(d.status in (VOStatus.BRAKING, VOStatus.ESCAPING))
     ms = np.array(times) * 1e3
+    judged = np.array(judged)
+    emergency = float(judged.mean())
+    clear_ms = ms[~judged] if (~judged).any() else np.array([np.nan])
     blocked = blocked_scene(n_tracks)
     assert _decide(blocked).status in (VOStatus.BRAKING, VOStatus.ESCAPING)
     bt = []
@@ -130,7 +134,9 @@ def measure(n_tracks: int, repeat: int, n_scenes: int = 64) -> dict:
         "n": n_tracks,
         "p50": float(np.median(ms)),
         "p99": float(np.percentile(ms, 99)),
-        "emergency": emergency / repeat,
+        "emergency": emergency,
+        "clear_p50": float(np.median(clear_ms)),
+        "clear_p99": float(np.percentile(clear_ms, 99)),
         "blocked_p50": float(np.median(bms)),
         "blocked_p99": float(np.percentile(bms, 99)),
     }
@@ -141,6 +147,8 @@ HEADERS = [
     "p50 ms",
     "p99 ms",
     "no clear velocity",
+    "clear: p50 ms",
+    "clear: p99 ms",
     "all blocked: p50 ms",
     "all blocked: p99 ms",
 ]
@@ -152,6 +160,8 @@ def _row(m: dict) -> list:
         m["p50"],
         m["p99"],
         f"{100 * m['emergency']:.0f}%",
+        m["clear_p50"],
+        m["clear_p99"],
         m["blocked_p50"],
         m["blocked_p99"],
     ]
@@ -167,8 +177,11 @@ def main(argv: list[str] | None = None) -> None:
         "One `choose_velocity` call: 7 x 21 candidates, 2 corridor edges, 5 static circles, "
         f"{repeat} decisions per row over 64 seeded scenes (median and 99th percentile). "
         '"No clear velocity": share of those scenes whose decision ran the brake / escape '
-        "judge; the last two columns time scenes where every velocity is blocked. "
-        "Target: 20 tracks under 2 ms.\n\n" + markdown_table(HEADERS, rows)
+        'judge; "clear": the decisions that found a clear velocity; the last two columns '
+        "time scenes where every velocity is blocked (a 3 m track 12 m ahead closing head-on). "
+        "Target: 20 tracks under 2 ms. 1-minute load average at the end of the run: "
+        f"{os.getloadavg()[0]:.1f} (the p99 column is sensitive to other work on the "
+        "machine).\n\n" + markdown_table(HEADERS, rows)
     )
     if args.quick:
         print(markdown_table(HEADERS, rows))

@@ -8,26 +8,33 @@ circles, the corridor's side edges, the attractor and the static plan's velocity
 Selection, safety first:
 
 1. A candidate is *blocked* when it is inside a moving track's cone with a time to
-   collision within ``horizon_s``, or when its straight motion reaches a static circle
-   or a corridor edge (grown by the body) within its stopping distance
-   ``v' dt + v'^2 / (2 at_max)`` (held for one period, then braked).
+   collision within ``horizon_s``; or when its straight motion comes within the body's
+   clearance of a static circle or a corridor edge within its stopping distance
+   ``v' dt + v'^2 / (2 at_max)`` (held for one period, then braked); or when turning to
+   its heading on the spot would swing a corner onto an edge. Circles grow by half the
+   body's diagonal (it may turn while passing); an edge needs ``hl |sin a| + hw |cos a|``
+   at heading ``a`` to it (half the width along a wall, half the length facing it).
 2. If some candidate is not blocked, the cheapest of those is commanded
    (``CLEAR`` when no moving cone blocks any candidate, ``AVOIDING`` otherwise).
-3. If every candidate is blocked, the vehicle brakes: the bottom of the speed window
-   (at_max dt below the speed now), steering to the heading whose first collision is
-   the latest (``BRAKING``). Stopping must never be what causes the collision: when a
-   candidate of another speed row delays the first collision by more than
-   ``escape_gain_s`` (a track closing from behind or across), that one is taken
+3. If every candidate is blocked, the braking, middle and fastest rows are judged as the
+   manoeuvres they start (:mod:`.profiles`: brake to a stop, hold, accelerate away, each
+   steering on; a braking candidate that steers pulls off once turned) by their first
+   collision with the body itself (margins given up) over the horizon. The vehicle
+   brakes: the bottom of the speed window (at_max dt below the speed now), steering to
+   the heading whose first collision is the latest (``BRAKING``). Stopping must never be
+   what causes the collision: when a faster candidate delays the first collision by more
+   than ``escape_gain_s`` (a track closing from behind or across), that one is taken
    (``ESCAPING``).
 
 Side hysteresis: for each engaged track (time to possible collision at the velocity
 held now below ``side_memory_s``, and closing) the decision records on which side the
 chosen relative velocity passes it (+1 the vehicle goes left of it, -1 right). In the
-next decision, candidates that pass a remembered, still engaged track on the other side
-pay ``side_switch_cost``; so a head-on track is passed on the side first chosen unless
-that side becomes blocked (a blocked side is never forced). A track that is passed, or
-no longer closing in soon, is forgotten, so the memory cannot pin the vehicle to a side
-of a far, slowly converging track.
+next decision, candidates that would switch to the other side of a remembered, still
+engaged track *through its cone* (the relative velocity swinging across the line of
+sight in front) pay ``side_switch_cost``; so a head-on track is passed on the side first
+chosen unless that side becomes blocked (a blocked side is never forced). Switching
+round behind a track, or by slowing to let it draw ahead, crosses no cone and is free;
+a track that is passed, or no longer closing in soon, is forgotten.
 
 The paper's selection is the unconstrained least cost; the blocking rule above is
 added so that a velocity with a counted collision is never chosen while one without
@@ -361,6 +368,14 @@ def choose_velocity(
             turn_cap_rad=p.escape_turn_rad,
             go_after_turn=go_after.reshape(-1)[sel],
         )
+        # checked every period for the first 2 s, every ~0.25 s after that (a later
+        # collision is judged again, more finely, at the next decisions)
+        k_all = np.arange(times.size)
+        stride = max(1, int(round(0.25 / dt)))
+        check = k_all[
+            (times <= 2.0 + 1e-9) | ((k_all + 1) % stride == 0) | (k_all == times.size - 1)
+        ]
+        times, pts, psi = times[check], pts[:, check], psi[:, check]
         # judged against the body itself (no margin, no sigma): in an emergency the margins
         # are what may be given up; the margins break ties between real-collision times
         if edges.shape[0]:
@@ -368,12 +383,19 @@ def choose_velocity(
             edge_need = np.maximum(vehicle.half_extent_m(across) - scene.edge_offset_m, 0.0)
         else:
             edge_need = 0.0
+        # only tracks that some manoeuvre can reach: one whose path stays farther from the
+        # vehicle's start than the farthest any manoeuvre has got by then, plus its radius,
+        # cannot be met (the paths' own extents give that reach, sample by sample)
+        reach = np.hypot(pts[..., 0] - a[0], pts[..., 1] - a[1]).max(axis=0)  # (K,)
+        bx = tracks.centers_m[:, 0:1] + tracks.velocities_m_s[:, 0:1] * times[None, :]
+        by = tracks.centers_m[:, 1:2] + tracks.velocities_m_s[:, 1:2] * times[None, :]
+        near = (np.hypot(bx - a[0], by - a[1]) <= reach[None, :] + radii[:, None]).any(axis=1)
         hard, soft = first_collision_s(
             pts,
             times,
-            tracks.centers_m,
-            np.stack([tracks.radii_m + vehicle.body_radius_m, radii]),
-            tracks.velocities_m_s,
+            tracks.centers_m[near],
+            np.stack([tracks.radii_m[near] + vehicle.body_radius_m, radii[near]]),
+            tracks.velocities_m_s[near],
             circles[:, :2],
             np.stack([circles[:, 2] + vehicle.body_radius_m, r_s]),
             edges,

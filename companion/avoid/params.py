@@ -8,20 +8,35 @@ Cost of a candidate velocity ``v`` (the paper's equations were lost in the text 
 the forms below keep what the text says and are bounded so the terms can be weighed
 against each other)::
 
-    J(v) = sum_o J_o(v)                        moving tracks (cones)
-         + weight_static   * sum_s J_s(v)      static circles (the same cone cost)
-         + weight_corridor * sum_e J_e(v)      corridor side edges (time to reach them)
-         + weight_attraction * J_b(v)          attraction of the leaving barricade / goal
-         + weight_deviation  * J_d(v)          deviation from the static plan's velocity
-         + side_switch_cost  * [passes a remembered track on the other side]
+    J(v) = sum_o u_o * g(theta_o(v))            moving tracks (cones)
+         + weight_static * sum_s u_s * g(theta_s(v))   static circles (the same form)
+         + weight_corridor * sum_e [te <= H] (H / max(te, dt) - 1)   corridor side edges
+         - weight_attraction * min(v . u_b, |v_d|) / v_max   progress to the attractor
+         + weight_deviation * |v - v_d| / v_max            deviation from the plan's velocity
+         + side_switch_cost * (tracks passed on the other side, switching through the cone)
 
-    J_o = c_in * H / max(tc, dt)                          inside the cone (tc: time to collision)
-    J_o = c_out * exp(-theta_m / margin_scale) * min(1, H / tpc)   outside it
+    g(theta) = c_out * exp(-theta / margin_scale)        outside the cone (theta >= 0)
+    g(theta) = c_out + c_in * (-theta) / margin_scale    inside it (theta < 0: depth)
+    u_o = min(1, H / tpc_o)  with tpc_o = (|A - b| - R) / |v_now - v_B|
 
-``H = horizon_s``. A collision predicted within ``H`` is *counted*: such a velocity is
-never chosen while a velocity without one exists (the brake rule covers the case
-where none does). Inside a cone beyond ``H`` the cost ``c_in H / tc < c_in`` still
-rewards a later collision, which starts the escape early (the paper's "rewards tc").
+``theta`` is the signed angular margin of ``v - v_B`` to the cone edge, ``H = horizon_s``,
+``te`` the time the straight motion at ``v`` takes to come within the body's clearance of
+an edge, ``u_b`` the unit vector to the attractor (the leaving barricade's midpoint, or
+the goal), ``v_d`` the static plan's velocity.
+
+Differences from the paper's text, on purpose:
+
+* the 1 / tpc weighting uses the velocity held *now* (one weight per obstacle): with the
+  candidate's own tpc, merely slowing down lowers every cost, and the vehicle dawdles
+  or backs away from crowds instead of steering;
+* inside a cone the cost grows with the depth rather than falling with tc: for a head-on
+  track slowing down delays tc without leaving the cone, so "reward tc" rewarded
+  slowing; depth is what steering out of the cone reduces;
+* a collision predicted within ``H`` is *counted*: such a velocity is never chosen while
+  one without exists, whatever the weights (the brake rule covers the case where none
+  does); the cost only ranks the rest;
+* the corridor edges cost only the time to reach them (the cone margin of a long wall
+  beside the vehicle would push it to the corridor's centre all the time).
 """
 
 from __future__ import annotations
@@ -80,11 +95,14 @@ class VOParams:
         le=10.0,
     )
     weight_inside: float = param(
-        1.0, doc="c_in: weight of the inside-cone cost H / tc", ge=0, le=1000.0
+        1.0,
+        doc="c_in: growth of a cone's cost with the depth inside it, per margin_scale",
+        ge=0,
+        le=1000.0,
     )
     weight_outside: float = param(
         1.0,
-        doc="c_out: weight of the outside-cone cost exp(-theta_m / margin_scale) min(1, H / tpc)",
+        doc="c_out: cost of a cone's edge, falling as exp(-theta_m / margin_scale) outside it",
         ge=0,
         le=1000.0,
     )
@@ -106,7 +124,7 @@ class VOParams:
     )
     weight_attraction: float = param(
         1.0,
-        doc="weight of the reward -v.u / v_max for progress toward the attractor",
+        doc="weight of the reward min(v.u, |v_plan|) / v_max for progress toward the attractor",
         ge=0,
         le=1000.0,
     )
@@ -138,7 +156,7 @@ class VOParams:
     )
     escape_turn_rad: float = param(
         1.5708,
-        doc="no clear velocity: each candidate is judged as its turn continued up to this much",
+        doc="no clear velocity: a candidate is judged as its turn continued up to this much",
         unit="rad",
         ge=0,
         le=3.1416,

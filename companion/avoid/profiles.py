@@ -108,29 +108,31 @@ def first_collision_s(
     (L, C) ndarray
         First time, s, per level and path.
     """
+    # float32 halves the memory traffic of the (C, O, K) distances; centimetres are plenty
     t = np.asarray(times_s, float)
-    px, py = points_m[..., 0], points_m[..., 1]  # (C, K)
-    radii = np.atleast_2d(np.asarray(radii_m, float))
+    pts = np.asarray(points_m, np.float32)
+    px, py = pts[..., 0], pts[..., 1]  # (C, K)
+    radii = np.atleast_2d(np.asarray(radii_m, np.float32))
     n_levels = radii.shape[0]
     hit = np.zeros((n_levels,) + px.shape, bool)
     c = np.asarray(centers_m, float).reshape(-1, 2)
     if c.shape[0]:
         v = np.asarray(velocities_m_s, float).reshape(-1, 2)
-        bx = c[:, 0:1] + v[:, 0:1] * t[None, :]  # (O, K)
-        by = c[:, 1:2] + v[:, 1:2] * t[None, :]
+        bx = (c[:, 0:1] + v[:, 0:1] * t[None, :]).astype(np.float32)  # (O, K)
+        by = (c[:, 1:2] + v[:, 1:2] * t[None, :]).astype(np.float32)
         d2 = (px[:, None, :] - bx[None]) ** 2 + (py[:, None, :] - by[None]) ** 2  # (C, O, K)
         for lvl in range(n_levels):
             r = radii[lvl][None, :, None]
             hit[lvl] |= (d2 <= r * r).any(axis=1)
     if circles_m is not None and len(circles_m):
-        s = np.asarray(circles_m, float).reshape(-1, 2)
-        rs = np.atleast_2d(np.asarray(circle_radii_m, float))
+        s = np.asarray(circles_m, np.float32).reshape(-1, 2)
+        rs = np.atleast_2d(np.asarray(circle_radii_m, np.float32))
         d2 = (px[:, None, :] - s[None, :, 0:1]) ** 2 + (py[:, None, :] - s[None, :, 1:2]) ** 2
         for lvl in range(n_levels):
             r = rs[lvl][None, :, None]
             hit[lvl] |= (d2 <= r * r).any(axis=1)
     if edges_m is not None and len(edges_m):
-        e = np.asarray(edges_m, float).reshape(-1, 2, 2)
+        e = np.asarray(edges_m, np.float32).reshape(-1, 2, 2)
         p0 = e[:, 0, :]
         seg = e[:, 1, :] - p0
         ll = np.maximum((seg * seg).sum(axis=1), 1e-12)
@@ -141,6 +143,6 @@ def first_collision_s(
         dy = ry - q * seg[None, :, 1:2]
         d2 = dx * dx + dy * dy
         for lvl in range(n_levels):
-            clear = np.asarray(edge_clearance_m[lvl], float)
+            clear = np.asarray(edge_clearance_m[lvl], np.float32)
             hit[lvl] |= (d2 < clear * clear).any(axis=1)
     return np.where(hit.any(axis=2), t[np.argmax(hit, axis=2)], np.inf)
