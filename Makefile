@@ -31,6 +31,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/sitl.py
 	$(BIN)/python bench/loop.py
 	$(BIN)/python bench/moving.py
+	$(BIN)/python bench/avoid_decision.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info out
