@@ -27,6 +27,7 @@ import math
 
 import numpy as np
 
+from companion.avoid.backend import VOBackend
 from companion.config import Config
 from companion.estimate.obstacles import ObstacleMap
 from companion.estimate.pose import PoseEstimate, PoseFilter
@@ -77,7 +78,8 @@ class Companion:
         trustworthy. Done once: if a person later switches the mode away, the
         companion hands back and does not take control again by itself.
     moving_backends
-        Backends for moving obstacles, tried before the static planner.
+        Backends for moving obstacles, tried before the static planner (``hybrid``
+        only); default: the velocity-obstacle manoeuvre (:mod:`companion.avoid`).
     start_s
         Time origin of the link's ``time_boot_ms``.
     """
@@ -109,6 +111,16 @@ class Companion:
         )
         backends: list[Backend] = []
         if self.avoidance is AvoidanceMode.HYBRID:
+            if not moving_backends:
+                # the paper's second planner: velocity obstacles while a mover is close
+                moving_backends = (
+                    VOBackend(
+                        vehicle=config.vehicle,
+                        static=self.static_backend,
+                        params=config.avoid,
+                        switching=config.avoid_switching,
+                    ),
+                )
             backends.extend(moving_backends)
         backends.append(self.static_backend)
         self.supervisor = Supervisor(backends, config.supervisor)

@@ -24,6 +24,8 @@ Absent tables take their defaults. Example::
     [obstacles]               # companion.estimate.obstacles.ObstacleMapParams
     [seen]                    # companion.estimate.seen.SeenSpaceParams (sensing horizon)
     [supervisor]              # companion.supervisor.SupervisorParams
+    [avoid]                   # companion.avoid.params.VOParams (velocity obstacles)
+    [avoid_switching]         # companion.avoid.backend.VOBackendParams (when it drives)
     [progress]                # companion.control.progress.ProgressParams
 
 Tables absent from the file take their defaults. Vehicle limits that several
@@ -37,6 +39,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+from companion.avoid.backend import VOBackendParams
+from companion.avoid.params import VOParams
 from companion.control.progress import ProgressParams
 from companion.control.pure_pursuit import PurePursuitParams
 from companion.estimate.obstacles import ObstacleMapParams
@@ -97,6 +101,8 @@ class Config:
     obstacles: ObstacleMapParams = dataclasses.field(default_factory=ObstacleMapParams)
     seen: SeenSpaceParams = dataclasses.field(default_factory=SeenSpaceParams)
     supervisor: SupervisorParams = dataclasses.field(default_factory=SupervisorParams)
+    avoid: VOParams = dataclasses.field(default_factory=VOParams)
+    avoid_switching: VOBackendParams = dataclasses.field(default_factory=VOBackendParams)
     link: LinkParams = dataclasses.field(default_factory=LinkParams)
     loop: LoopParams = dataclasses.field(default_factory=LoopParams)
 

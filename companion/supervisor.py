@@ -280,6 +280,11 @@ class StaticPlannerBackend:
         self._circle_of: dict = {}  # id(obstacle) -> (obstacle, its circle)
         self._than_ids: tuple = (None, set())  # a circle set and the ids of its circles
         self._seen_track_ids: tuple[int, ...] = ()
+        self._seen_kept: tuple[TrackedObstacle, ...] = ()
+        # with a moving-obstacle backend ahead of it, the tracks it handles (a predicate
+        # on TrackedObstacle) are not planned around
+        self.ignore_track = None
+        self._replan_request: str | None = None
         self._planned_track_ids: frozenset[int] = frozenset()
         self._stopping = False
         self._held = False  # at rest, held by the free distance ahead
@@ -315,7 +320,11 @@ class StaticPlannerBackend:
             # planned with its radius plus its uncertainty (so that a refit rarely blocks)
             f = self.params.obstacle_sigma_factor
             before, now, out = self._circle_of, {}, []
-            for o in view.obstacles:
+            kept = view.obstacles
+            if self.ignore_track is not None:
+                # the moving-obstacle backend's tracks are its own (paper Sec. 4)
+                kept = tuple(o for o in view.obstacles if not self.ignore_track(o))
+            for o in kept:
                 hit = before.get(id(o))
                 if hit is not None and hit[0] is o:
                     c = hit[1]
@@ -326,7 +335,8 @@ class StaticPlannerBackend:
             self._circle_of = now
             self._seen_obstacles = view.obstacles
             self._seen_circles = tuple(out)
-            self._seen_track_ids = tuple(o.track_id for o in view.obstacles)
+            self._seen_track_ids = tuple(o.track_id for o in kept)
+            self._seen_kept = kept
         return self._near_capped(view, self._seen_circles)
 
     def _near_capped(self, view: WorldView, circles: tuple[Circle, ...]) -> tuple[Circle, ...]:
@@ -342,7 +352,7 @@ class StaticPlannerBackend:
         est = view.estimate
         half = 0.5 * self.vehicle.width_m
         out = None
-        for i, (o, c) in enumerate(zip(view.obstacles, circles, strict=False)):
+        for i, (o, c) in enumerate(zip(self._seen_kept, circles, strict=False)):
             gap = math.hypot(est.x_m - c.center_m[0], est.y_m - c.center_m[1]) - half
             if c.radius_m > o.radius_m and gap < c.radius_m:
                 if out is None:
@@ -407,6 +417,11 @@ class StaticPlannerBackend:
                 and self.avoidance is not AvoidanceMode.NONE
             ):
                 why = f"{abs(cmd.cross_track_m):.1f} m off the path"
+        handed_back = False
+        if why is None and self._replan_request is not None:
+            why, self._replan_request = self._replan_request, None
+            self._next_try_s = -math.inf
+            handed_back = True  # from the current state, whatever the old path was
         if (
             why is None
             and self._held
@@ -420,6 +435,7 @@ class StaticPlannerBackend:
             result = self._plan(view, circles)
             if (
                 result.ok
+                and not handed_back
                 and cmd is not None
                 and (not self._drivable(result, est) or self._switches_side(result, cmd.s_m, est))
                 and self._usable(view, cmd.s_m)
@@ -441,6 +457,15 @@ class StaticPlannerBackend:
         if cmd.arrived:
             return self._arrive(t, est)
         return self._drive(view, cmd, replanned)
+
+    def request_replan(self, reason: str) -> None:
+        """Replan from the current state at the next step (a hand-back from another backend)."""
+        self._replan_request = reason
+
+    def note_command(self, t_s: float, speed_m_s: float) -> None:
+        """Another backend commanded this speed: the next shaped command starts from it."""
+        self._speed_cmd, self._speed_t = float(speed_m_s), float(t_s)
+        self._stopping = False
 
     def _drivable(self, result: PlanResult, est: PoseEstimate) -> bool:
         """Can the vehicle, at its speed now, follow ``result``'s profile from its start?

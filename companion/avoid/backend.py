@@ -1,0 +1,366 @@
+"""The velocity-obstacle backend of the supervisor: it drives while a mover is close.
+
+Frontend / backend (ArduPilot's split, :mod:`companion.supervisor`): this backend
+sits ahead of the static planner in ``--avoidance hybrid``. Each control step it
+says whether it wants control; while it does, :func:`companion.avoid.choose_velocity`
+picks the velocity (paper Sec. 4) and the supervisor streams it.
+
+Taking control. A moving track *threatens* when, with the vehicle holding its
+velocity, the track's time to closest approach is within ``engage_tca_s`` and the
+distance at that approach is under the track's radius plus the body radius (half
+the diagonal) plus ``engage_miss_m``; or when it is within ``engage_miss_m`` of the
+body now. The backend takes control on the first threat.
+
+Handing back, with hysteresis: after ``release_s`` of decisions in a row with no
+track threatening at ``release_factor`` times the engage horizon, and the
+manoeuvre's own status ``CLEAR``. The static planner then replans from the
+current state (receding horizon, DP tables reused); it never drives back to the
+last waypoint. Both switches are logged with their reason
+(:attr:`VOBackend.switches`).
+
+What the manoeuvre is given: the moving tracks (their uncertainty grows the
+cones), the static tracks as circles, the corridor's edges near the vehicle (the
+corridor the static planner shrank for the body, with that offset), the attractor
+(the midpoint of the current cell's leaving barricade; the goal in the last cell)
+and the desired velocity (the static plan's: pure pursuit's speed towards its
+reference point).
+
+Pure: a :class:`~companion.supervisor.WorldView` in, a
+:class:`~companion.supervisor.Decision` out, no clock.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+
+import numpy as np
+
+from companion.avoid.manoeuvre import VODecision, VOStatus, choose_velocity
+from companion.avoid.params import VOParams
+from companion.avoid.types import MovingTracks, StaticScene, VehicleModel
+from companion.plan.types import Pose
+from companion.settings import param
+
+__all__ = ["VOBackendParams", "VOBackend", "Switch"]
+
+log = logging.getLogger("companion")
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class VOBackendParams:
+    """When the velocity-obstacle manoeuvre takes control from the static planner."""
+
+    engage_tca_s: float = param(
+        4.0,
+        doc="take control when a moving track's time to closest approach is within this",
+        unit="s",
+        gt=0,
+        le=60,
+    )
+    engage_miss_m: float = param(
+        1.5,
+        doc="... and it would pass closer than its radius plus the body's half diagonal plus "
+        "this (or is this close now)",
+        unit="m",
+        ge=0,
+    )
+    release_s: float = param(
+        1.5,
+        doc="hand back after this long with no threat (at release_factor x the horizon) "
+        "and a clear manoeuvre",
+        unit="s",
+        gt=0,
+    )
+    release_factor: float = param(
+        1.5, doc="the horizon of the hand-back test, as a multiple of engage_tca_s", ge=1, le=10
+    )
+    min_speed_m_s: float = param(
+        1.0,
+        doc="moving tracks slower than this are left to the static planner (planned around "
+        "where they are, replanned as they move)",
+        unit="m/s",
+        ge=0,
+    )
+    edge_range_m: float = param(
+        40.0,
+        doc="corridor edges within this of the vehicle are given to the manoeuvre",
+        unit="m",
+        gt=0,
+    )
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Switch:
+    """A change of the backend in charge."""
+
+    t_s: float
+    to: str  # "vo" or "static"
+    reason: str
+
+
+def threats(
+    x_m: float,
+    y_m: float,
+    velocity_m_s: np.ndarray,
+    tracks: MovingTracks,
+    *,
+    horizon_s: float,
+    body_radius_m: float,
+    miss_m: float,
+) -> np.ndarray:
+    """Which moving tracks threaten the vehicle holding its velocity (see the module notes).
+
+    Returns
+    -------
+    (O,) bool array
+    """
+    if tracks.n == 0:
+        return np.zeros(0, bool)
+    d = tracks.centers_m - np.array([x_m, y_m])  # track relative to the vehicle
+    w = tracks.velocities_m_s - np.asarray(velocity_m_s, float)[None, :]  # its relative velocity
+    ww = np.einsum("ij,ij->i", w, w)
+    tca = np.where(ww > 1e-12, -np.einsum("ij,ij->i", d, w) / np.maximum(ww, 1e-12), 0.0)
+    tca_c = np.clip(tca, 0.0, horizon_s)
+    miss = np.hypot(d[:, 0] + w[:, 0] * tca_c, d[:, 1] + w[:, 1] * tca_c)
+    reach = tracks.radii_m + body_radius_m + miss_m
+    near_now = np.hypot(d[:, 0], d[:, 1]) < reach
+    coming = (tca >= 0.0) & (tca <= horizon_s) & (miss < reach)
+    return near_now | coming
+
+
+class VOBackend:
+    """The velocity-obstacle manoeuvre as a supervisor backend (name ``"vo"``).
+
+    Parameters
+    ----------
+    vehicle : VehicleSpec
+    static : StaticPlannerBackend
+        The static planner it hands back to (its plan gives the desired velocity,
+        the corridor and the cells; it is asked to replan at each hand-back).
+    params : VOParams
+    switching : VOBackendParams
+    """
+
+    name = "vo"
+
+    def __init__(self, *, vehicle, static, params: VOParams, switching: VOBackendParams):
+        self.vehicle = vehicle
+        self.model = VehicleModel.from_spec(vehicle)
+        self.static = static
+        self.params = params
+        self.switching = switching
+        self.route = None
+        self.active = False
+        self.last_vo_decision: VODecision | None = None
+        self.switches: list[Switch] = []
+        # the static planner leaves this backend's tracks to it
+        static.ignore_track = self._is_mine
+        self._calm_since_s: float | None = None
+        self._edges_key = None
+        self._edges = np.zeros((0, 2, 2))
+
+    def set_route(self, route) -> None:
+        self.route = route
+        self.active = False
+        self.last_vo_decision = None
+        self._calm_since_s = None
+
+    # ------------------------------------------------------------------ switching
+    def _is_mine(self, o) -> bool:
+        return o.is_moving and o.speed_m_s >= self.switching.min_speed_m_s
+
+    def _moving(self, view) -> MovingTracks:
+        return MovingTracks.from_tracked([o for o in view.obstacles if self._is_mine(o)])
+
+    def _threat(self, view, tracks: MovingTracks, factor: float = 1.0) -> bool:
+        if tracks.n == 0:
+            return False
+        est = view.estimate
+        v = max(est.speed_m_s, 0.0)
+        vel = v * np.array([math.cos(est.heading_rad), math.sin(est.heading_rad)])
+        hit = threats(
+            est.x_m,
+            est.y_m,
+            vel,
+            tracks,
+            horizon_s=factor * self.switching.engage_tca_s,
+            body_radius_m=self.model.body_radius_m,
+            miss_m=self.switching.engage_miss_m,
+        )
+        return bool(hit.any())
+
+    def wants_control(self, view) -> bool:
+        if self.route is None or self.static.result is None:
+            return False
+        tracks = self._moving(view)
+        t = view.t_s
+        if not self.active:
+            if self._threat(view, tracks):
+                self._switch(t, "vo", self._threat_reason(view, tracks))
+                self.active = True
+                self._calm_since_s = None
+                self.last_vo_decision = None
+            return self.active
+        calm = not self._threat(view, tracks, self.switching.release_factor) and (
+            self.last_vo_decision is None or self.last_vo_decision.status is VOStatus.CLEAR
+        )
+        if not calm:
+            self._calm_since_s = None
+            return True
+        if self._calm_since_s is None:
+            self._calm_since_s = t
+        if t - self._calm_since_s >= self.switching.release_s:
+            self.active = False
+            self._switch(
+                t, "static", f"no moving obstacle threatens for {self.switching.release_s:g} s"
+            )
+            self.static.request_replan("handed back by the velocity-obstacle manoeuvre")
+            return False
+        return True
+
+    def _threat_reason(self, view, tracks: MovingTracks) -> str:
+        est = view.estimate
+        d = np.hypot(tracks.centers_m[:, 0] - est.x_m, tracks.centers_m[:, 1] - est.y_m)
+        k = int(np.argmin(d))
+        sp = float(np.hypot(*tracks.velocities_m_s[k]))
+        return (
+            f"moving obstacle (track {int(tracks.ids[k])}, {sp:.1f} m/s) {d[k]:.0f} m away "
+            f"within {self.switching.engage_tca_s:g} s of closest approach"
+        )
+
+    def _switch(self, t_s: float, to: str, reason: str) -> None:
+        self.switches.append(Switch(t_s=t_s, to=to, reason=reason))
+        log.info(
+            "t=%.2f %s drives: %s",
+            t_s,
+            "velocity-obstacle manoeuvre" if to == "vo" else "static planner",
+            reason,
+        )
+
+    # ------------------------------------------------------------------ driving
+    def step(self, view):
+        from companion.supervisor import Decision
+
+        est = view.estimate
+        tracks = self._moving(view)
+        statics = [o for o in view.obstacles if not self._is_mine(o)]
+        # the manoeuvre's stopping distances assume the speed answers at once; the
+        # vehicle's lag tau adds v tau of travel first: static things are that much nearer
+        lag_m = max(est.speed_m_s, 0.0) * self.vehicle.speed_time_constant_s
+        circles = np.array(
+            [[o.center_m[0], o.center_m[1], o.radius_m + lag_m] for o in statics], float
+        ).reshape(-1, 3)
+        scene = StaticScene(
+            circles_m=circles,
+            edges_m=self._edges_near(est.x_m, est.y_m),
+            edge_offset_m=max(self._edge_offset_m() - lag_m, 0.0),
+        )
+        attractor, desired = self._targets(view)
+        pose = Pose(est.x_m, est.y_m, est.heading_rad, max(est.speed_m_s, 0.0))
+        d = choose_velocity(
+            pose,
+            self.model,
+            tracks,
+            attractor_m=attractor,
+            desired_velocity_m_s=desired,
+            scene=scene,
+            previous=self.last_vo_decision,
+            params=self.params,
+        )
+        self.last_vo_decision = d
+        w_max = self.vehicle.max_yaw_rate_rad_s
+        yaw = float(np.clip(d.yaw_rate_rad_s, -w_max, w_max))
+        braking = d.status in (VOStatus.BRAKING, VOStatus.ESCAPING)
+        speed = self._lead_lag(d.speed_m_s, pose.speed_m_s)
+        self.static.note_command(view.t_s, speed)
+        return Decision(
+            t_s=view.t_s,
+            speed_m_s=speed,
+            yaw_rate_rad_s=yaw,
+            backend=self.name,
+            stop_reason=f"velocity obstacles: {d.reason or d.status.value}" if braking else None,
+            alarm=False,
+            plan_version=self.static.plan_version,
+        )
+
+    def _lead_lag(self, target_m_s: float, v_m_s: float) -> float:
+        """The speed command that changes the speed at the rate the manoeuvre chose.
+
+        The manoeuvre picks the speed ``v'`` for the end of its period ``dt``: an
+        acceleration ``(v' - v) / dt`` (at most at_max). A vehicle that follows its
+        speed demand with a first-order lag ``tau`` accelerates at ``(cmd - v) / tau``,
+        so the command leads by ``tau / dt``: ``cmd = v + (v' - v) max(tau, dt) / dt``
+        (without it, braking at at_max would be braking at at_max dt / tau).
+        """
+        dt = self.params.dt_s
+        tau = self.vehicle.speed_time_constant_s
+        cmd = v_m_s + (float(target_m_s) - v_m_s) * max(tau, dt) / dt
+        return float(min(max(cmd, 0.0), self.vehicle.max_speed_m_s))
+
+    def _edge_offset_m(self) -> float:
+        result = self.static.result
+        return float(result.request.grow_m) if result is not None else 0.0
+
+    def _edges_near(self, x_m: float, y_m: float) -> np.ndarray:
+        """Edges of the shrunk corridor within ``edge_range_m`` of the vehicle, (E, 2, 2)."""
+        result = self.static.result
+        checker = getattr(result, "checker", None) if result is not None else None
+        if checker is None:
+            return np.zeros((0, 2, 2))
+        region = checker.region
+        if self._edges_key is not region:
+            rings = [np.asarray(region.exterior.coords, float)]
+            rings += [np.asarray(r.coords, float) for r in region.interiors]
+            segs = [np.stack([r[:-1], r[1:]], axis=1) for r in rings if r.shape[0] > 1]
+            self._edges = np.concatenate(segs, axis=0) if segs else np.zeros((0, 2, 2))
+            self._edges_key = region
+        e = self._edges
+        if e.shape[0] == 0:
+            return e
+        p = np.array([x_m, y_m])
+        a, b = e[:, 0, :], e[:, 1, :]
+        ab = b - a
+        t = np.clip(
+            np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12),
+            0,
+            1,
+        )
+        q = a + t[:, None] * ab
+        near = np.hypot(q[:, 0] - x_m, q[:, 1] - y_m) <= self.switching.edge_range_m
+        return e[near]
+
+    def _targets(self, view) -> tuple[np.ndarray, np.ndarray]:
+        """(attractor, desired velocity): the leaving barricade's midpoint (the goal in the
+        last cell), and pure pursuit's speed on the static plan towards its reference."""
+        est = view.estimate
+        goal = np.asarray(self.route.waypoints_m[-1], float)
+        attractor = goal
+        result = self.static.result
+        cells = getattr(result, "cells", None) if result is not None else None
+        if cells is not None:
+            try:
+                k, _tau, _zeta = cells.locate(np.array([[est.x_m, est.y_m]]))
+                k = int(np.asarray(k).reshape(-1)[0])
+                if 0 <= k < cells.n_cells - 1:
+                    left, right = cells.cells[k].edge(1.0)
+                    attractor = 0.5 * (np.asarray(left, float) + np.asarray(right, float))
+            except (ValueError, IndexError):
+                attractor = goal
+        desired = np.zeros(2)
+        tracker = self.static.tracker
+        if tracker is not None:
+            cmd = tracker.step(est.x_m, est.y_m, est.heading_rad, est.speed_m_s)
+            tx, ty = cmd.target_m
+            if math.isfinite(tx) and math.isfinite(ty):
+                dx, dy = tx - est.x_m, ty - est.y_m
+                n = math.hypot(dx, dy)
+                if n > 1e-6:
+                    desired = cmd.speed_m_s * np.array([dx / n, dy / n])
+        if not desired.any():
+            dx, dy = attractor[0] - est.x_m, attractor[1] - est.y_m
+            n = math.hypot(dx, dy)
+            if n > 1e-6:
+                desired = self.vehicle.max_speed_m_s * np.array([dx / n, dy / n])
+        return attractor, desired
