@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import signal
 import sys
 import time
@@ -145,7 +146,33 @@ def _add_simulate_arguments(p: argparse.ArgumentParser, *, scenario_required: bo
         "--physics-dt-s", type=float, default=0.01, metavar="DT", help="simulator step (0.01 s)"
     )
     p.add_argument("--time-limit-s", type=float, metavar="T", help="give up after T simulated s")
+    p.add_argument(
+        "--vo-at",
+        type=_instants,
+        default=(),
+        metavar="T1,T2,...",
+        help="at these simulated times (s), record the velocity-obstacle picture (tracks, "
+        "cones, admissible set, chosen velocity; like the paper's Fig. 19): one row each "
+        "in --plot, a summary in --report",
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="log the companion's decisions")
+
+
+def _instants(text: str) -> tuple[float, ...]:
+    """``--vo-at``: comma-separated finite times >= 0, s (argparse names the option)."""
+    out = []
+    for part in text.split(","):
+        part = part.strip()
+        try:
+            t = float(part)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected comma-separated times in s (e.g. 12.5,20), got {part!r}"
+            ) from None
+        if not (math.isfinite(t) and t >= 0):
+            raise argparse.ArgumentTypeError(f"each time must be finite and >= 0 s, got {part}")
+        out.append(t)
+    return tuple(out)
 
 
 def _simulate(args: argparse.Namespace, scenario_path: Path) -> int:
@@ -162,6 +189,12 @@ def _simulate(args: argparse.Namespace, scenario_path: Path) -> int:
     config = load_config(args.config)
     if not 0 < args.physics_dt_s <= 0.05:
         raise CliError(f"--physics-dt-s: must be in (0, 0.05] s, got {args.physics_dt_s:g}")
+    limit = args.time_limit_s if args.time_limit_s is not None else scenario.time_limit_s
+    late = [t for t in args.vo_at if t > limit]
+    if late:
+        raise CliError(
+            f"--vo-at: {', '.join(f'{t:g}' for t in late)} s beyond the time limit {limit:g} s"
+        )
     wall0 = time.perf_counter()
     result = run_simulation(
         scenario,
@@ -170,6 +203,7 @@ def _simulate(args: argparse.Namespace, scenario_path: Path) -> int:
         physics_dt_s=args.physics_dt_s,
         time_limit_s=args.time_limit_s,
         seed=args.seed,
+        vo_at_s=args.vo_at,
     )
     wall = time.perf_counter() - wall0
     rep = result.report
@@ -212,6 +246,20 @@ def _summary(rep: dict, args: argparse.Namespace) -> str:
         f"  control step p50 {f(rep['loop_ms_p50'], ' ms')}, p99 {f(rep['loop_ms_p99'], ' ms')}; "
         f"{f(rep['speedup_x_real_time'])}x real time",
     ]
+    for ev in rep.get("truth", {}).get("collision_events", ()):
+        lines.append(
+            f"  collision t={ev['t_s']:.2f} s with obstacle {ev['obstacle']} at "
+            f"({ev['x_m']:.1f}, {ev['y_m']:.1f}) m, obstacle at "
+            f"({ev['obstacle_x_m']:.1f}, {ev['obstacle_y_m']:.1f}) m, "
+            f"depth {ev['max_penetration_m']:.2f} m"
+        )
+    for vo in rep.get("vo_snapshots", ()):
+        lines.append(
+            f"  VO at t={vo['t_s']:.2f} s: {vo['status']} ({vo['source']}), "
+            f"{len(vo['tracks'])} moving track(s), chosen {vo['speed_m_s']:.2f} m/s"
+        )
+    if rep.get("vo_at_missed_s"):
+        lines.append(f"  VO not reached (the run ended first): {rep['vo_at_missed_s']} s")
     if rep.get("last_stop_reason") and not rep["reached_goal"]:
         lines.append(f"  last stop reason: {rep['last_stop_reason']}")
     for what in ("report", "plot", "trace"):

@@ -27,7 +27,7 @@ import numpy as np
 from companion.app import Companion
 from companion.config import Config
 from companion.link.transport import pipe
-from companion.plan.types import Trajectory
+from companion.plan.types import Pose, Trajectory
 from companion.scenario import Scenario
 from companion.supervisor import AvoidanceMode
 from sitl import SimOptions, Simulator
@@ -61,6 +61,7 @@ class SimulationResult:
     estimates_m: np.ndarray  # (n, 3): t_s, x_m, y_m of the companion's estimate
     route_m: np.ndarray
     widths_m: np.ndarray
+    vo_snapshots: tuple = ()  # VOSnapshot at each --vo-at instant reached (companion.avoid)
 
     def report_json(self) -> str:
         return json.dumps(self.report, indent=2, sort_keys=True)
@@ -89,6 +90,7 @@ def run_simulation(
     seed: int | None = None,
     loss: float = 0.0,
     inject=None,
+    vo_at_s: tuple[float, ...] = (),
 ) -> SimulationResult:
     """Run ``scenario`` to the goal (or the time limit) with the companion driving.
 
@@ -116,6 +118,11 @@ def run_simulation(
     inject : callable, optional
         Called with the :class:`~companion.app.Companion` before the run starts:
         fault injection for tests (replace a stage with one that fails).
+    vo_at_s
+        Instants (s) at which to record a :class:`companion.avoid.snapshot.VOSnapshot`
+        (at the first control step at or after each): the tracks, the truth, and the
+        velocity-obstacle decision (the driving backend's ``last_vo_decision`` if it has
+        one, else :func:`companion.avoid.choose_velocity` on the same inputs).
     """
     config = config.with_vehicle(scenario.vehicle)
     sim = Simulator(
@@ -142,6 +149,8 @@ def run_simulation(
     steps = 0
     drove: dict[str, int] = {}
     movers = _MoverStats(scenario)
+    vo_pending = sorted(float(x) for x in vo_at_s)
+    vo_snaps: list = []
     while sim.t_s < limit:
         sim.step()
         steps += 1
@@ -154,6 +163,8 @@ def run_simulation(
         if app.engaged:
             drove[decision.backend] = drove.get(decision.backend, 0) + 1
         movers.observe(t, app.obstacle_map.obstacles(t))
+        while vo_pending and t >= vo_pending[0] - 1e-9:
+            vo_snaps.append(_vo_snapshot(app, sim, scenario, config, t, vo_pending.pop(0)))
         truth = sim.truth
         est = app.estimate
         if est.initialized:
@@ -205,6 +216,9 @@ def run_simulation(
         "truth": truth_report,
         "last_stop_reason": app.last_decision.stop_reason if app.last_decision else None,
     }
+    if vo_at_s:
+        report["vo_snapshots"] = [v.as_dict() for v in vo_snaps]
+        report["vo_at_missed_s"] = vo_pending  # the run ended before these
     route = app.route
     return SimulationResult(
         scenario=scenario,
@@ -215,6 +229,44 @@ def run_simulation(
         estimates_m=np.array(estimates) if estimates else np.zeros((0, 3)),
         route_m=route.waypoints_m if route is not None else np.zeros((0, 2)),
         widths_m=route.widths_m if route is not None else np.zeros(0),
+        vo_snapshots=tuple(vo_snaps),
+    )
+
+
+def _vo_snapshot(app: Companion, sim: Simulator, scenario: Scenario, config, t: float, req: float):
+    """The velocity-obstacle picture at this control step (``--vo-at``)."""
+    from companion.avoid import VODecision, VOParams
+    from companion.avoid.snapshot import take_snapshot
+    from companion.avoid.types import VehicleModel
+
+    truth, est = sim.truth, app.estimate
+    active = app.supervisor.active or ""
+    backend = next((b for b in app.supervisor.backends if b.name == active), None)
+    decision = getattr(backend, "last_vo_decision", None)
+    tracker = app.static_backend.tracker
+    prog = tracker.last_progress if tracker is not None else None
+    route = app.route
+    goal = route.waypoints_m[-1] if route is not None else scenario.mission.waypoints_m[-1]
+    params = getattr(config, "avoid", None)
+    obs = scenario.obstacles
+    return take_snapshot(
+        t_s=t,
+        requested_t_s=req,
+        truth=Pose(truth.x_m, truth.y_m, truth.heading_rad, truth.speed_m_s),
+        estimate=Pose(est.x_m, est.y_m, est.heading_rad, est.speed_m_s)
+        if est.initialized
+        else None,
+        tracked=app.obstacle_map.obstacles(t),
+        obstacles_xy_m=[o.position_at(t) for o in obs],
+        obstacles_velocity_m_s=[o.velocity_at(t) for o in obs],
+        obstacles_radius_m=[o.radius_m for o in obs],
+        obstacles_moving=[o.is_moving for o in obs],
+        vehicle=VehicleModel.from_spec(scenario.vehicle),
+        attractor_m=goal,
+        desired_speed_m_s=prog.speed_m_s if prog is not None else scenario.vehicle.max_speed_m_s,
+        params=params if isinstance(params, VOParams) else None,
+        decision=decision if isinstance(decision, VODecision) else None,
+        backend=active,
     )
 
 

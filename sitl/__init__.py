@@ -60,8 +60,13 @@ API
     :class:`Fix` (local x/y m, lat/lon, heading, velocity).
 ``sim.report()`` / ``sim.report_json()``
     Ground truth: ``reached_goal``, ``goal_time_s``, ``collisions`` and
-    ``collision_events``, ``min_clearance_m`` (body rectangle to obstacle
-    circle; negative = overlap), ``max_corridor_excursion_m``,
+    ``collision_events`` (one per contact episode: ``t_s``, ``end_t_s``,
+    ``obstacle`` index, the vehicle's ``x_m, y_m, heading_rad, speed_m_s``,
+    the obstacle's ``obstacle_x_m, obstacle_y_m``, ``max_penetration_m``),
+    ``min_clearance_m`` (body rectangle to obstacle circle; negative =
+    overlap), ``closest_approach`` (per obstacle: ``obstacle``, ``moving``,
+    ``t_s``, ``clearance_m``, ``vehicle_xy_m``, ``vehicle_heading_rad``,
+    ``obstacle_xy_m`` at the minimum), ``max_corridor_excursion_m``,
     ``max_tangential_accel_m_s2``, ``max_radial_accel_m_s2``,
     ``distance_driven_m``, ``duration_s``, ``published_position_error_rms_m``,
     ``packets_dropped`` ... rounded to 6 decimals, sorted keys: byte-identical

@@ -383,6 +383,11 @@ class Simulator:
             "collision_events": [e.as_dict(nd) for e in m.events],
             "min_clearance_m": r(m.min_clearance_m),
             "min_clearance_per_obstacle_m": [r(c) for c in m.min_clearance_per_obstacle_m],
+            "closest_approach": [
+                c.as_dict(nd, self.scenario.obstacles[c.obstacle].is_moving)
+                for c in m.closest
+                if c is not None
+            ],
             "max_corridor_excursion_m": r(m.max_excursion_m),
             "corridor_excursion_time_s": r(m.excursion_time_s),
             "max_tangential_accel_m_s2": r(m.max_tangential_accel_m_s2),

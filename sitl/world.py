@@ -30,6 +30,7 @@ __all__ = [
     "body_outline",
     "body_clearances",
     "CollisionEvent",
+    "ClosestApproach",
     "TruthMonitor",
 ]
 
@@ -183,7 +184,14 @@ def body_clearances(x_m, y_m, heading_rad, length_m, width_m, centres_m, radii_m
 
 @dataclasses.dataclass
 class CollisionEvent:
-    """The body touching an obstacle, from ``t_s`` to ``end_t_s`` (None: still touching)."""
+    """The body touching an obstacle, from ``t_s`` to ``end_t_s`` (None: still touching).
+
+    One event per episode: it starts on the first step the body overlaps the obstacle's
+    circle and ends on the first step it no longer does. ``x_m``, ``y_m``, ``heading_rad``
+    and ``speed_m_s`` are the vehicle's, ``obstacle_x_m``, ``obstacle_y_m`` the obstacle
+    centre's, all at ``t_s`` (m, ENU rad, m/s); ``max_penetration_m`` is the deepest
+    overlap over the episode, m.
+    """
 
     t_s: float
     obstacle: int
@@ -194,6 +202,7 @@ class CollisionEvent:
     obstacle_y_m: float
     max_penetration_m: float = 0.0
     end_t_s: float | None = None
+    heading_rad: float = 0.0
 
     def as_dict(self, ndigits: int) -> dict:
         return {
@@ -202,10 +211,43 @@ class CollisionEvent:
             "obstacle": self.obstacle,
             "x_m": round(self.x_m, ndigits),
             "y_m": round(self.y_m, ndigits),
+            "heading_rad": round(self.heading_rad, ndigits),
             "speed_m_s": round(self.speed_m_s, ndigits),
             "obstacle_x_m": round(self.obstacle_x_m, ndigits),
             "obstacle_y_m": round(self.obstacle_y_m, ndigits),
             "max_penetration_m": round(self.max_penetration_m, ndigits),
+        }
+
+
+@dataclasses.dataclass
+class ClosestApproach:
+    """Where and when the body came nearest to one obstacle (the first time, on a tie).
+
+    ``clearance_m`` is the signed body-to-circle distance (negative: overlap); the
+    vehicle's pose and the obstacle's centre are those at ``t_s`` (m, ENU rad).
+    """
+
+    obstacle: int
+    t_s: float
+    clearance_m: float
+    x_m: float
+    y_m: float
+    heading_rad: float
+    obstacle_x_m: float
+    obstacle_y_m: float
+
+    def as_dict(self, ndigits: int, moving: bool) -> dict:
+        def r(x):
+            return round(x, ndigits)
+
+        return {
+            "obstacle": self.obstacle,
+            "moving": moving,
+            "t_s": r(self.t_s),
+            "clearance_m": r(self.clearance_m),
+            "vehicle_xy_m": [r(self.x_m), r(self.y_m)],
+            "vehicle_heading_rad": r(self.heading_rad),
+            "obstacle_xy_m": [r(self.obstacle_x_m), r(self.obstacle_y_m)],
         }
 
 
@@ -240,6 +282,7 @@ class TruthMonitor:
         self._touching: list[CollisionEvent | None] = [None] * n  # ongoing event per obstacle
         self.events: list[CollisionEvent] = []
         self.min_clearance_per_obstacle_m = [math.inf] * n
+        self.closest: list[ClosestApproach | None] = [None] * n  # at each minimum above
         self.max_excursion_m = 0.0
         self.excursion_time_s = 0.0
         self.max_tangential_accel_m_s2 = 0.0
@@ -332,6 +375,7 @@ class TruthMonitor:
             ci = outside + inside - r
             if ci < mins[i]:
                 mins[i] = ci
+                self.closest[i] = ClosestApproach(i, t_s, ci, x_m, y_m, heading_rad, ox, oy)
             if ci < 0.0:
                 if ev is None:
                     ev = CollisionEvent(
@@ -342,6 +386,7 @@ class TruthMonitor:
                         speed_m_s=speed_m_s,
                         obstacle_x_m=ox,
                         obstacle_y_m=oy,
+                        heading_rad=heading_rad,
                     )
                     self._touching[i] = ev
                     self.events.append(ev)

@@ -108,3 +108,49 @@ def test_fast_excursion_equals_the_full_computation_on_a_long_route():
         assert fast == pytest.approx(full, abs=1e-9)
         worst = max(worst, full)
     assert worst > 10.0  # the path did leave the corridor by a lot
+
+
+def test_closest_approach_records_when_and_where_the_minimum_was():
+    # a 3 x 2 m body driven east at 1 m/s along y = 0 but held at heading 45 deg, so the
+    # minimum to an obstacle beside the line is at one corner (no flat side to tie on):
+    # the corner (1.5, 1) of the body rotated by 45 deg is at ((1.5 - 1) / sqrt 2,
+    # (1.5 + 1) / sqrt 2) = (0.354, 1.768) from the centre
+    corner_x, corner_y = 0.5 / math.sqrt(2.0), 2.5 / math.sqrt(2.0)
+    data = {
+        "name": "t",
+        "origin": {"lat_deg": 37.0, "lon_deg": -122.0},
+        "mission": {"waypoints_m": [[0, 0], [100, 0]], "widths_m": [20], "goal_radius_m": 2},
+        "vehicle": {"length_m": 3, "width_m": 2},
+        "obstacles": [
+            {"kind": "static", "center_m": [50, 4], "radius_m": 1},
+            # oncoming at 1 m/s along y = -4, on the other side of the line
+            {"kind": "linear", "center_m": [60, -4], "velocity_m_s": [-1, 0], "radius_m": 1},
+        ],
+    }
+    sc = parse_scenario(data)
+    field = ObstacleField(sc.obstacles)
+    mon = TruthMonitor(sc, sc.mission.goal_radius_m)
+    dt = 0.1
+    for k in range(1001):
+        t = k * dt
+        mon.update(t, dt, t, 0.0, math.pi / 4, 1.0, 0.0, 0.0, field.positions_at(t))
+    static, mover = mon.closest
+    # static: the corner under (50, 4) at x = 50 - 0.354 = 49.646, sampled every 0.1 m:
+    # x = 49.6 (0.046 m short) beats 49.7 (0.054 m past)
+    assert static.t_s == pytest.approx(49.6)
+    assert (static.x_m, static.y_m) == pytest.approx((49.6, 0.0))
+    assert (static.obstacle_x_m, static.obstacle_y_m) == (50.0, 4.0)
+    gap = math.hypot(50.0 - (49.6 + corner_x), 4.0 - corner_y) - 1.0  # corner to circle
+    assert static.clearance_m == pytest.approx(gap, abs=1e-9)
+    assert static.clearance_m == mon.min_clearance_per_obstacle_m[0]
+    # the mover meets the lowest corner, (-1.5, -1) rotated = (-0.354, -1.768), where
+    # t - 0.354 = 60 - t: t = 30.18 s; sampled, t = 30.2 puts the corner at 29.846 against
+    # the centre at 29.8 (0.046 m), t = 30.1 at 29.746 against 29.9 (0.154 m)
+    assert mover.t_s == pytest.approx(30.2)
+    assert (mover.obstacle_x_m, mover.obstacle_y_m) == pytest.approx((29.8, -4.0))
+    gap = math.hypot(29.8 - (30.2 - corner_x), -4.0 + corner_y) - 1.0
+    assert mover.clearance_m == pytest.approx(gap, abs=1e-9)
+    d = mover.as_dict(6, moving=True)
+    assert d["obstacle"] == 1 and d["moving"] is True
+    assert d["vehicle_xy_m"] == pytest.approx([30.2, 0.0])
+    assert d["obstacle_xy_m"] == pytest.approx([29.8, -4.0])
