@@ -171,7 +171,12 @@ def run_simulation(
             est_err2.append((est.x_m - truth.x_m) ** 2 + (est.y_m - truth.y_m) ** 2)
             estimates.append((t, est.x_m, est.y_m))
         tracker = app.static_backend.tracker
-        if app.engaged and tracker is not None and decision.stop_reason is None:
+        if (
+            app.engaged
+            and tracker is not None
+            and decision.stop_reason is None
+            and decision.backend == "static"  # the path is followed only while it drives
+        ):
             xtrack2.append(_cross_track(np.array([truth.x_m, truth.y_m]), tracker.trajectory) ** 2)
         if app.engaged and t >= next_snapshot:
             snapshots.append(

@@ -65,9 +65,20 @@ def test_the_suite_is_every_static_scenario_shipped():
     assert {"hairpin", "narrow-corridor", "paper-fig13", "paper-fig20-static"} <= set(STATIC)
 
 
-@pytest.mark.parametrize("avoidance", [AvoidanceMode.STATIC, AvoidanceMode.HYBRID])
-@pytest.mark.parametrize("name", STATIC)
-def test_static_scenario_in_lockstep(name, avoidance):
+MOVING = sorted(p.stem for p in SCENARIOS.glob("*.toml") if p.stem not in STATIC)
+
+# every shipped scenario: the static ones under both replanning modes, the ones with
+# movers (paper-fig20) under hybrid, which hands movers to the velocity-obstacle backend
+CASES = [(n, m) for n in STATIC for m in (AvoidanceMode.STATIC, AvoidanceMode.HYBRID)]
+CASES += [(n, AvoidanceMode.HYBRID) for n in MOVING]
+
+
+def test_the_moving_shipped_scenarios_are_in_the_suite():
+    assert "paper-fig20" in MOVING
+
+
+@pytest.mark.parametrize(("name", "avoidance"), CASES)
+def test_shipped_scenario_in_lockstep(name, avoidance):
     scenario = load_scenario(SCENARIOS / f"{name}.toml")
     assert scenario.noise.position_sigma_m == pytest.approx(0.2)  # the bound below assumes it
     rep = run_simulation(scenario, Config(), avoidance=avoidance).report

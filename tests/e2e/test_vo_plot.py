@@ -64,18 +64,21 @@ def test_snapshots_hold_the_tracks_and_an_admissible_choice(crosser_run, tmp_pat
     for snap in snaps:
         # the first control step at or after the instant
         assert snap.requested_t_s - 1e-9 <= snap.t_s < snap.requested_t_s + CONTROL_DT_S
-        assert snap.source is VOSource.RECOMPUTED  # no VO backend drove: static replanning
+        # the velocity-obstacle backend drives near the crosser: its own decision is shown
+        want = VOSource.BACKEND if snap.backend == "vo" else VOSource.RECOMPUTED
+        assert snap.source is want, (snap.backend, snap.source)
         # the truth at that step
         np.testing.assert_allclose(snap.obstacles_xy_m[0], mover.position_at(snap.t_s))
         np.testing.assert_allclose(snap.obstacles_velocity_m_s[0], mover.velocity_at(snap.t_s))
         assert bool(snap.obstacles_moving[0])
         # the crosser is tracked (seen 4 s before it meets the line): one moving track
-        # within 1.5 m of its true centre, velocity within 0.6 m/s of its 4.25 m/s
+        # within 1.5 m of its true centre, velocity within 0.8 m/s of its 4.25 m/s (seen
+        # from a vehicle that swerves under the velocity-obstacle backend)
         assert snap.tracks.n == 1
         err = snap.tracks.centers_m[0] - snap.obstacles_xy_m[0]
         assert math.hypot(*err) < 1.5
         verr = snap.tracks.velocities_m_s[0] - snap.obstacles_velocity_m_s[0]
-        assert math.hypot(*verr) < 0.6
+        assert math.hypot(*verr) < 0.8
         # the decision's choice lies in the admissible window of the estimate's speed and
         # heading, and is a free candidate (one crosser leaves part of the window clear)
         d = snap.decision
