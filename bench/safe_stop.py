@@ -92,6 +92,19 @@ def run(scenario):
     return dict(scenario=scenario.name, collisions=rep["collisions"], reached=rep["reached_goal"],
                 goal_s=rep["goal_time_s"], clearance=rep["min_clearance_m"], **apps[0]._bench)
 
+if which == "horizon":
+    import dataclasses
+    from companion.supervisor import SupervisorParams
+    scen = [load_scenario(p) for p in sorted((root / "configs" / "scenarios").glob("*.toml"))]
+    scen = [s for s in scen if all(o.kind is ObstacleKind.STATIC for o in s.obstacles)]
+    for s in scen:
+        row = {"scenario": s.name}
+        for on in (True, False):
+            cfg = dataclasses.replace(Config(), supervisor=SupervisorParams(sensing_horizon=on))
+            rep = run_simulation(s, cfg, avoidance="hybrid").report
+            row["on" if on else "off"] = rep["goal_time_s"]
+        print(json.dumps(row), flush=True)
+    raise SystemExit(0)
 if which == "static":
     scen = [load_scenario(p) for p in sorted((root / "configs" / "scenarios").glob("*.toml"))]
     scen = [s for s in scen if all(o.kind is ObstacleKind.STATIC for o in s.obstacles)]
@@ -169,6 +182,17 @@ def main(argv=None) -> int:
     from _results import markdown_table, write_section
 
     body = markdown_table(headers, rows)
+    horizon = _run(ROOT, "horizon", args.seeds)
+    body += (
+        "\n\nThe sensing-horizon rule's cost (this checkout, static suite, goal time s):\n\n"
+        + markdown_table(
+            ["scenario", "horizon off", "horizon on", "change"],
+            [
+                [h["scenario"], h["off"], h["on"], f"{(h['on'] - h['off']) / h['off']:+.2%}"]
+                for h in horizon
+            ],
+        )
+    )
     if len(sides) == 2:
         lines = ["", "Goal time per static scenario (before -> after, s):", ""]
         for a, b in zip(per[(sides[0][0], "static")], per[("after", "static")], strict=True):

@@ -1,0 +1,160 @@
+"""Moving obstacles: the companion's modes against ORCA, one run over the same set.
+
+The set: every generated world in configs/scenarios/moving (64, ten classes, each
+checked solvable and fair by :mod:`companion.worlds`) plus the shipped
+``paper-fig20``. Each is driven
+
+* by the companion in lockstep with the simulator (``companion.simulate``) under
+  ``--avoidance hybrid`` (static planner + velocity-obstacle manoeuvre),
+  ``static`` (movers frozen where seen, replanned) and ``none`` (the centre line);
+* by ORCA (RVO2 through the ``pyrvo`` package, :mod:`bench.orca_peer`), the peer a
+  roboticist would try first, driving the same vehicle within the same limits as
+  the only reciprocating agent (movers are agents whose state is set each step),
+  twice: with the same sensor sector, and with every obstacle known exactly. ORCA
+  is given true positions and velocities (no tracker, no pose noise, no link), so
+  its figures are an upper bound for a peer on this sensor.
+
+Per mode: collision rate (runs with a collision, Wilson 95 % interval), goal rate,
+mean time to goal, median least clearance (body rectangle to circle, from the
+truth), runs leaving the corridor by more than 0.3 m. Then the decision time of
+the velocity-obstacle manoeuvre at 1, 5, 20 and 50 tracked obstacles
+(:mod:`bench.avoid_decision`, in-process). Figures other than times do not depend
+on the machine.
+
+    python bench/avoid.py [--jobs 2] [--quick]
+
+Needs ``pip install -e '.[bench]'`` for ORCA (the ORCA rows are left out, and
+say so, without it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+# bench/ itself must not be on the path: bench/sitl.py would shadow the sitl package
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != REPO / "bench"]
+sys.path.insert(0, str(REPO))
+
+from bench._results import markdown_table, write_section  # noqa: E402
+
+SETS = [*sorted((REPO / "configs" / "scenarios" / "moving").glob("*.toml"))]
+SETS.append(REPO / "configs" / "scenarios" / "paper-fig20.toml")
+MODES = ("hybrid", "static", "none", "orca-sensor", "orca-exact")
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a proportion k / n (95 % for z = 1.96)."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = k / n
+    den = 1.0 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, mid - half), min(1.0, mid + half))
+
+
+def run_one(job: tuple[str, str]) -> dict:
+    path, mode = job
+    import logging
+
+    logging.getLogger("companion").setLevel(logging.ERROR)  # the runs' stop reasons
+    from companion.scenario import load_scenario
+
+    scenario = load_scenario(path)
+    t0 = time.perf_counter()
+    if mode.startswith("orca-"):
+        from bench.orca_peer import run_orca
+
+        rep = run_orca(scenario, sensing=mode.removeprefix("orca-"))
+    else:
+        from companion.config import Config
+        from companion.simulate import run_simulation
+
+        rep = run_simulation(scenario, Config(), avoidance=mode).report
+    return {
+        "name": scenario.name,
+        "mode": mode,
+        "collisions": int(rep["collisions"]),
+        "reached_goal": bool(rep["reached_goal"]),
+        "goal_time_s": rep["goal_time_s"],
+        "min_clearance_m": rep["min_clearance_m"],
+        "excursion_m": float(rep.get("max_corridor_excursion_m") or 0.0),
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def _row(mode: str, rows: list[dict]) -> list[object]:
+    n = len(rows)
+    hit = sum(r["collisions"] > 0 for r in rows)
+    goal = sum(r["reached_goal"] for r in rows)
+    lo, hi = wilson(hit, n)
+    times = [r["goal_time_s"] for r in rows if r["goal_time_s"] is not None]
+    clear = [r["min_clearance_m"] for r in rows if r["min_clearance_m"] is not None]
+    return [
+        mode,
+        n,
+        f"{hit / n:.1%} ({hit}) [{lo:.1%}, {hi:.1%}]",
+        f"{goal / n:.1%}",
+        f"{statistics.mean(times):.1f}" if times else "-",
+        f"{statistics.median(clear):.2f}" if clear else "-",
+        sum(r["excursion_m"] > 0.3 for r in rows),
+    ]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--quick", action="store_true", help="fewer decision-time repetitions")
+    args = ap.parse_args(argv)
+    modes = list(MODES)
+    note = ""
+    try:
+        import pyrvo  # noqa: F401
+    except ImportError:
+        modes = [m for m in modes if not m.startswith("orca")]
+        note = "\n\nORCA rows left out: pyrvo is not installed (`pip install -e '.[bench]'`)."
+    jobs = [(str(p), m) for m in modes for p in SETS]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        results = list(pool.map(run_one, jobs, chunksize=2))
+    wall = time.perf_counter() - t0
+    by = {m: [r for r in results if r["mode"] == m] for m in modes}
+    headers = [
+        "mode",
+        "runs",
+        "runs with a collision [Wilson 95 %]",
+        "goal reached",
+        "mean time to goal s",
+        "median min clearance m",
+        "runs leaving the corridor > 0.3 m",
+    ]
+    body = markdown_table(headers, [_row(m, by[m]) for m in modes])
+    hybrid_hits = sorted(r["name"] for r in by["hybrid"] if r["collisions"] > 0)
+    body += (
+        f"\n\n{len(SETS)} worlds (configs/scenarios/moving and paper-fig20), "
+        f"{len(jobs)} runs in {wall:.0f} s wall on {args.jobs} processes. "
+        f"Collided under hybrid: {', '.join(hybrid_hits) or 'none'}." + note
+    )
+    from bench.avoid_decision import HEADERS, measure
+    from bench.avoid_decision import _row as decision_row
+
+    reps = 200 if args.quick else 2000
+    timing = [decision_row(measure(n, reps)) for n in (1, 5, 20, 50)]
+    body += (
+        "\n\nDecision time of the velocity-obstacle manoeuvre (in-process, default 7 x 21 "
+        f"grid, {reps} decisions over 64 seeded scenes per row):\n\n"
+        + markdown_table(HEADERS, timing)
+    )
+    write_section("avoid", "Moving obstacles: hybrid, static, none and ORCA (bench/avoid.py)", body)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
