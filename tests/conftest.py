@@ -6,5 +6,27 @@ set them before anything imports it (MAVProxy and mavutil-based helpers).
 
 import os
 
+import pytest
+
 os.environ.setdefault("MAVLINK20", "1")
 os.environ.setdefault("MAVLINK_DIALECT", "ardupilotmega")
+
+
+def _load_module(name: str, path):
+    """Import a helper module of the tests by path (they are not a package), once."""
+    import importlib.util
+    import sys
+
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="session")
+def load_module():
+    """``load_module(name, path)``: a test helper module, imported by its path."""
+    return _load_module
