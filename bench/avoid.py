@@ -112,6 +112,13 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="fewer decision-time repetitions")
+    ap.add_argument(
+        "--heldout-seed",
+        type=int,
+        default=7,
+        help="also run hybrid on worlds generated with this seed (not shipped); -1: skip",
+    )
+    ap.add_argument("--heldout-count", type=int, default=40)
     args = ap.parse_args(argv)
     modes = list(MODES)
     note = ""
@@ -142,6 +149,23 @@ def main(argv=None) -> int:
         f"{len(jobs)} runs in {wall:.0f} s wall on {args.jobs} processes. "
         f"Collided under hybrid: {', '.join(hybrid_hits) or 'none'}." + note
     )
+    if args.heldout_seed >= 0:
+        import tempfile
+
+        from companion.worlds.generate import generate
+
+        with tempfile.TemporaryDirectory() as tmp:
+            generate(Path(tmp), args.heldout_count, args.heldout_seed)
+            held = sorted(Path(tmp).glob("*.toml"))
+            with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+                got = list(pool.map(run_one, [(str(p), "hybrid") for p in held], chunksize=2))
+        hits = sorted(r["name"] for r in got if r["collisions"] > 0)
+        body += (
+            f"\n\nHeld out: {len(got)} worlds generated with `--seed {args.heldout_seed}` "
+            "(the same classes, not shipped, never tuned on), hybrid:\n\n"
+            + markdown_table(headers, [_row("hybrid (held out)", got)])
+            + f"\n\nCollided: {', '.join(hits) or 'none'}."
+        )
     from bench.avoid_decision import HEADERS, measure
     from bench.avoid_decision import _row as decision_row
 
