@@ -13,6 +13,10 @@
 ``companion demo``
     ``simulate`` on the embedded default scenario; prints a summary and where
     the plot is.
+``companion sweep SCENARIO_OR_DIR... --out results.csv``
+    ``simulate`` over every scenario x seed x mode x ``--set`` combination, in
+    parallel processes or on a Ray cluster: a CSV row per run, a JSON summary and
+    rates with Wilson intervals per mode (:mod:`companion.runs.sweep`).
 """
 
 from __future__ import annotations
@@ -235,6 +239,21 @@ def run_demo(args: argparse.Namespace) -> int:
     return _simulate(args, DEFAULT_SCENARIO)
 
 
+# ---------------------------------------------------------------------------- sweep
+
+
+def _add_sweep_arguments(p: argparse.ArgumentParser) -> None:
+    from companion.runs.sweep import add_arguments
+
+    add_arguments(p)
+
+
+def run_sweep(args: argparse.Namespace) -> int:
+    from companion.runs.sweep import run_command
+
+    return run_command(args)
+
+
 COMMANDS = [
     Command(
         name="run",
@@ -253,5 +272,11 @@ COMMANDS = [
         help="simulate the embedded default scenario (paper Fig. 13); plot in out/demo.png",
         add_arguments=_add_demo_arguments,
         run=run_demo,
+    ),
+    Command(
+        name="sweep",
+        help="simulate many scenarios x seeds x modes x parameter sets; CSV, JSON, rates",
+        add_arguments=_add_sweep_arguments,
+        run=run_sweep,
     ),
 ]
