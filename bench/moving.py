@@ -5,7 +5,8 @@ avoidance ``none``, ``static`` and ``hybrid``, and tabulates, per mode and per
 class: runs, goals reached, runs with a collision, collisions in all, and the
 median of the least body-to-obstacle clearance. The figures come from the
 simulator's ground truth; they do not depend on the machine (only the wall
-time does). Runs in ``--jobs`` processes (default 2).
+time does). Runs through the ``companion sweep`` engine
+(:func:`companion.runs.sweep.run_tasks`) in ``--jobs`` processes (default 2).
 
     python bench/moving.py [--jobs 2] [--modes none,static,hybrid] [--dir DIR]
 """
@@ -16,7 +17,6 @@ import argparse
 import statistics
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -25,30 +25,14 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != REPO / "bench"
 sys.path.insert(0, str(REPO))
 
 from bench._results import markdown_table, write_section  # noqa: E402
-from companion.config import Config  # noqa: E402
+from companion.runs import sweep  # noqa: E402
 from companion.scenario import load_scenario  # noqa: E402
-from companion.simulate import run_simulation  # noqa: E402
 
 MOVING = REPO / "configs" / "scenarios" / "moving"
 
 
 def _class_of(name: str) -> str:
     return name.removeprefix("moving-").rsplit("-", 1)[0]
-
-
-def run_one(job: tuple[str, str]) -> dict:
-    path, mode = job
-    scenario = load_scenario(path)
-    t0 = time.perf_counter()
-    rep = run_simulation(scenario, Config(), avoidance=mode).report
-    return {
-        "name": scenario.name,
-        "mode": mode,
-        "reached_goal": bool(rep["reached_goal"]),
-        "collisions": int(rep["collisions"]),
-        "min_clearance_m": rep["min_clearance_m"],
-        "wall_s": time.perf_counter() - t0,
-    }
 
 
 def _row(label: str, rows: list[dict]) -> list[object]:
@@ -65,11 +49,17 @@ def _row(label: str, rows: list[dict]) -> list[object]:
 
 def run(directory: Path, modes: list[str], jobs: int) -> str:
     paths = sorted(directory.glob("*.toml"))
-    todo = [(str(p), m) for m in modes for p in paths]
+    tasks = sweep.make_tasks(
+        [(str(p), load_scenario(p)) for p in paths],
+        seeds=None,  # each scenario's own seed
+        modes=modes,
+        combos=sweep.override_configs([]),  # Config() defaults
+    )
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        results = list(pool.map(run_one, todo, chunksize=4))
+    rows = sweep.run_tasks(tasks, workers=jobs)
     wall = time.perf_counter() - t0
+    results = [r for r in rows if not r["error"]]
+    failed = [f"{r['scenario']} {r['mode']}: {r['error']}" for r in rows if r["error"]]
     headers = [
         "mode",
         "runs",
@@ -81,12 +71,12 @@ def run(directory: Path, modes: list[str], jobs: int) -> str:
     body = [
         markdown_table(headers, [_row(m, [r for r in results if r["mode"] == m]) for m in modes])
     ]
-    classes = sorted({_class_of(r["name"]) for r in results})
+    classes = sorted({_class_of(r["scenario"]) for r in results})
     per_class = []
     for c in classes:
         row: list[object] = [c, sum(1 for p in paths if _class_of(p.stem) == c)]
         for m in modes:
-            rs = [r for r in results if r["mode"] == m and _class_of(r["name"]) == c]
+            rs = [r for r in results if r["mode"] == m and _class_of(r["scenario"]) == c]
             row.append(
                 f"{sum(r['reached_goal'] for r in rs)} / {sum(r['collisions'] > 0 for r in rs)}"
             )
@@ -95,7 +85,7 @@ def run(directory: Path, modes: list[str], jobs: int) -> str:
         "Per class, goal reached / runs with a collision:\n\n"
         + markdown_table(["class", "scenarios", *modes], per_class)
     )
-    hit = sorted({r["name"] for r in results if r["collisions"] > 0 and r["mode"] == modes[-1]})
+    hit = sorted({r["scenario"] for r in results if r["collisions"] > 0 and r["mode"] == modes[-1]})
     body.append(
         f"{len(paths)} scenarios from `{directory.relative_to(REPO)}` "
         "(`python -m companion.worlds.generate --out configs/scenarios/moving --count 64 "
@@ -103,7 +93,8 @@ def run(directory: Path, modes: list[str], jobs: int) -> str:
         "(`companion.worlds.check`); `Config()` defaults; one lockstep run per scenario and "
         f"mode; {jobs} processes, {wall:.0f} s wall in all. A collision counts the contacts of "
         "the body with an obstacle (simulator truth). "
-        f"Colliding under `{modes[-1]}`: {', '.join(hit) if hit else 'none'}."
+        f"Colliding under `{modes[-1]}`: {', '.join(hit) if hit else 'none'}. "
+        f"Runs that failed (not counted above): {'; '.join(failed) if failed else 'none'}."
     )
     return "\n\n".join(body)
 

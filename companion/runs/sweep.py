@@ -556,6 +556,33 @@ def ray_runtime_env() -> dict:
     }
 
 
+def connect_ray(address: str, workers: int | None = None) -> tuple[Any, bool]:
+    """The ``ray`` module connected to ``address``, and whether this call connected it.
+
+    A Ray session already open in this process is used as it is. ``local`` starts a
+    local instance with ``workers`` CPUs (default all). The workers get this
+    checkout's ``companion`` and ``sitl`` (:func:`ray_runtime_env`).
+    """
+    try:
+        import ray
+    except ImportError:
+        raise SweepError(
+            "--ray: ray is not installed (pip install 'rover-companion[cluster]')"
+        ) from None
+    if ray.is_initialized():
+        return ray, False
+    kwargs: dict[str, Any] = {"runtime_env": ray_runtime_env(), "logging_level": "WARNING"}
+    if address == "local":
+        kwargs["num_cpus"] = workers
+    else:
+        kwargs["address"] = address
+    try:
+        ray.init(**kwargs)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        raise SweepError(f"--ray {address}: cannot connect: {exc}") from None
+    return ray, True
+
+
 def _ray_execute(task: RunTask) -> dict:
     _quiet()
     return execute_task(task)
@@ -565,29 +592,8 @@ class _RayBackend:
     """The same tasks as Ray tasks (one CPU each, no retries)."""
 
     def __init__(self, address: str, workers: int | None) -> None:
-        try:
-            import ray
-        except ImportError:
-            raise SweepError(
-                "--ray: ray is not installed (pip install 'rover-companion[cluster]')"
-            ) from None
-        self.ray = ray
-        self.owned = False
-        if not ray.is_initialized():
-            kwargs: dict[str, Any] = {
-                "runtime_env": ray_runtime_env(),
-                "logging_level": "WARNING",
-            }
-            if address == "local":
-                kwargs["num_cpus"] = workers
-            else:
-                kwargs["address"] = address
-            try:
-                ray.init(**kwargs)
-            except (ConnectionError, RuntimeError, ValueError) as exc:
-                raise SweepError(f"--ray {address}: cannot connect: {exc}") from None
-            self.owned = True
-        self.remote = ray.remote(num_cpus=1, max_retries=0)(_ray_execute)
+        self.ray, self.owned = connect_ray(address, workers)  # owned: shut down at the end
+        self.remote = self.ray.remote(num_cpus=1, max_retries=0)(_ray_execute)
 
     def capacity(self) -> int:
         return max(1, int(self.ray.cluster_resources().get("CPU", 1)))
@@ -615,16 +621,38 @@ class _RayBackend:
 
 
 @contextlib.contextmanager
-def _signals_held():
-    """Hold SIGINT and SIGTERM (delivered on exit) while a run is being started."""
-    held = {signal.SIGINT, signal.SIGTERM}
-    main = threading.current_thread() is threading.main_thread()
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, held) if main else None
+def _signals_deferred():
+    """Defer SIGINT and SIGTERM while a run is being started, then act on them.
+
+    A signal mask would not do: a process-directed signal may be delivered to
+    another thread (numpy's BLAS pool) and Python still runs its handler in the main
+    thread, so the handlers themselves are swapped for ones that only take note.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[int] = []
+
+    def note(signum, _frame) -> None:
+        got.append(signum)
+
+    old = {}
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        handler = signal.getsignal(signum)
+        if handler is not signal.SIG_IGN and handler is not None:
+            old[signum] = handler
+            signal.signal(signum, note)
     try:
         yield
     finally:
-        if old is not None:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for signum, handler in old.items():
+            signal.signal(signum, handler)
+        for signum in dict.fromkeys(got):
+            handler = old[signum]
+            if callable(handler):
+                handler(signum, None)  # e.g. raises KeyboardInterrupt
+            else:  # SIG_DFL: deliver it again, now with the default action
+                os.kill(os.getpid(), signum)
 
 
 def run_tasks(
@@ -684,7 +712,7 @@ def run_tasks(
         while pending or running:
             while pending and len(running) < limit:
                 # Ctrl-C waits until the new run is registered (and so can be killed).
-                with _signals_held():
+                with _signals_deferred():
                     task = pending.popleft()
                     running[backend.submit(task)] = (task, time.monotonic())
             first_deadline = min(start + timeout_s for _, start in running.values())
@@ -991,13 +1019,18 @@ def run_command(args: argparse.Namespace) -> int:
         time_limit_s=args.time_limit_s,
         faults=faults,
     )
+    if args.ray:
+        try:  # before the progress bar: connecting may fail, or take a while
+            connect_ray(args.ray, args.workers)
+        except SweepError as exc:
+            raise CliError(str(exc)) from None
     out, summary_path = Path(args.out), _summary_path(args)
     where = f"Ray ({args.ray})" if args.ray else f"{args.workers or os.cpu_count()} processes"
     n_seeds = len(seeds) if seeds is not None else 1
     counts = [(len(files), "scenario"), (n_seeds, "seed"), (len(combos), "parameter set")]
     counts.append((len(modes), "mode"))
     print(
-        f"companion sweep: {len(tasks)} runs ("
+        f"companion sweep: {len(tasks)} run{'' if len(tasks) == 1 else 's'} ("
         + " x ".join(f"{n} {w}{'' if n == 1 else 's'}" for n, w in counts)
         + f") on {where}",
         file=sys.stderr,
@@ -1072,11 +1105,12 @@ def run_command(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGINT, old_int)
     print(format_table(doc["groups"]))
-    for r in doc["collided_runs"][:10]:
-        print(f"collision: {r['scenario']} seed {r['seed']} {r['mode']} {r['overrides']}".rstrip())
-    for r in doc["failed_runs"][:10]:
-        what = f"{r['scenario']} seed {r['seed']} {r['mode']} {r['overrides']}".rstrip()
-        print(f"failed: {what}: {r['error']}")
+    for kind, listed in (("collision", doc["collided_runs"]), ("failed", doc["failed_runs"])):
+        for r in listed[:10]:
+            what = f"{r['scenario']} seed {r['seed']} {r['mode']} {r['overrides']}".rstrip()
+            print(f"{kind}: {what}" + (f": {r['error']}" if kind == "failed" else ""))
+        if len(listed) > 10:
+            print(f"{kind}: ... and {len(listed) - 10} more (see the summary)")
     print(f"rows: {out} ({len(rows)} of {len(tasks)} runs); summary: {summary_path}")
     if interrupted:
         print(f"companion sweep: interrupted; {len(rows)} finished runs written", file=sys.stderr)

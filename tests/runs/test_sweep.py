@@ -424,7 +424,8 @@ def test_ctrl_c_writes_the_finished_rows_and_exits_non_zero(tmp_path):
     doc = json.loads((tmp_path / "i.summary.json").read_text())
     assert doc["interrupted"] is True and doc["runs_planned"] == 16
     assert doc["runs_finished"] == len(rows)
-    assert b"interrupted" in stderr and b"Traceback" not in stderr
+    assert b"interrupted" in stderr
+    assert b"Traceback" not in stderr, stderr.decode()
 
 
 def test_cli_refuses_bad_input_with_exit_code_2(tmp_path):
