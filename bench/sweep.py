@@ -98,6 +98,9 @@ def measure(scenario_path: Path, runs: int) -> str:
         finally:
             ray.shutdown()
 
+    # 1 worker: what the pool adds to each run beyond the run itself (fork, pickles)
+    _, wall_1, rows_1 = results[1]
+    overhead_ms = (wall_1 - sum(r["wall_time_s"] for r in rows_1)) / runs * 1e3
     reference = _strip(results[0][2])
     same = all(_strip(rows) == reference for _, _, rows in results)
     errors = sum(1 for _, _, rows in results for r in rows if r.get("error"))
@@ -112,7 +115,8 @@ def measure(scenario_path: Path, runs: int) -> str:
         f"ways apart from wall-clock fields: {'yes' if same else 'NO'}; errors: {errors}. "
         f"Starting the pool's forkserver (once per sweep: it imports the simulation) took "
         f"{start_s:.2f} s, not counted above; nor is starting the Ray instance. A run in "
-        "the pool is a process forked from the forkserver. Parallel capacity of the machine "
+        "the pool is a process forked from the forkserver: with 1 worker it adds "
+        f"{overhead_ms:.0f} ms per run to the run's own time. Parallel capacity of the machine "
         f"during the measurement: 2 CPU burners in parallel do {capacity:.2f}x the work of "
         "one (2.00 on two free cores)."
     )

@@ -500,7 +500,7 @@ class _LocalBackend:
     def __init__(self) -> None:
         self.ctx = multiprocessing.get_context("forkserver")
         self.ctx.set_forkserver_preload(["companion.runs.sweep", "companion.simulate"])
-        multiprocessing.forkserver.ensure_running()  # now, with no signal held
+        multiprocessing.forkserver.ensure_running()  # it imports the simulation once, now
         self.procs: dict[Any, Any] = {}
 
     def submit(self, task: RunTask):
@@ -687,6 +687,14 @@ def run_tasks(
     SweepInterrupted
         On Ctrl-C (``KeyboardInterrupt``), with the rows finished so far; the runs in
         flight are killed.
+
+    Notes
+    -----
+    Local runs are started by a ``multiprocessing`` forkserver, which imports the
+    main script as spawn does: a script calling this needs the usual
+    ``if __name__ == "__main__":`` guard. A forkserver started earlier in the same
+    process by other code lacks the simulation preload; each run then imports it
+    itself (about 1 s more per run, same rows).
     """
     if not timeout_s > 0:
         raise SweepError(f"--timeout-s: must be > 0 s, got {timeout_s:g}")
