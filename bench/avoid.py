@@ -4,7 +4,8 @@ The set: every generated world in configs/scenarios/moving (64, ten classes, eac
 checked solvable and fair by :mod:`companion.worlds`) plus the shipped
 ``paper-fig20``. Each is driven
 
-* by the companion in lockstep with the simulator (``companion.simulate``) under
+* by the companion in lockstep with the simulator (``companion sweep``'s engine,
+  :mod:`companion.runs.sweep`, one process per run) under
   ``--avoidance hybrid`` (static planner + velocity-obstacle manoeuvre),
   ``static`` (movers frozen where seen, replanned) and ``none`` (the centre line);
 * by ORCA (RVO2 through the ``pyrvo`` package, :mod:`bench.orca_peer`), the peer a
@@ -60,7 +61,40 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return (max(0.0, mid - half), min(1.0, mid + half))
 
 
+def _from_row(row: dict) -> dict:
+    """The fields of a ``companion sweep`` row this table needs."""
+    return {
+        "name": row["scenario"],
+        "mode": row["mode"],
+        "collisions": int(row["collisions"]),
+        "reached_goal": bool(row["reached_goal"]),
+        "goal_time_s": row["goal_time_s"],
+        "min_clearance_m": row["min_clearance_m"],
+        "excursion_m": float(row.get("max_corridor_excursion_m") or 0.0),
+        "wall_s": row["wall_time_s"],
+    }
+
+
+def run_companion(paths: list[Path], modes: list[str], jobs: int) -> list[dict]:
+    """The companion's runs through ``companion sweep``'s engine (local processes)."""
+    from companion.runs import sweep
+    from companion.scenario import load_scenario
+
+    tasks = sweep.make_tasks(
+        [(str(p), load_scenario(p)) for p in paths],
+        seeds=None,  # each world's own seed
+        modes=modes,
+        combos=sweep.override_configs([]),  # Config() defaults
+    )
+    rows = sweep.run_tasks(tasks, workers=jobs)
+    failed = [f"{r['scenario']} {r['mode']}: {r['error']}" for r in rows if r["error"]]
+    if failed:
+        raise SystemExit("runs failed:\n" + "\n".join(failed))
+    return [_from_row(r) for r in rows]
+
+
 def run_one(job: tuple[str, str]) -> dict:
+    """One ORCA run (the peer is not a companion run, so not a sweep task)."""
     path, mode = job
     import logging
 
@@ -69,15 +103,9 @@ def run_one(job: tuple[str, str]) -> dict:
 
     scenario = load_scenario(path)
     t0 = time.perf_counter()
-    if mode.startswith("orca-"):
-        from bench.orca_peer import run_orca
+    from bench.orca_peer import run_orca
 
-        rep = run_orca(scenario, sensing=mode.removeprefix("orca-"))
-    else:
-        from companion.config import Config
-        from companion.simulate import run_simulation
-
-        rep = run_simulation(scenario, Config(), avoidance=mode).report
+    rep = run_orca(scenario, sensing=mode.removeprefix("orca-"))
     return {
         "name": scenario.name,
         "mode": mode,
@@ -127,11 +155,14 @@ def main(argv=None) -> int:
     except ImportError:
         modes = [m for m in modes if not m.startswith("orca")]
         note = "\n\nORCA rows left out: pyrvo is not installed (`pip install -e '.[bench]'`)."
-    jobs = [(str(p), m) for m in modes for p in SETS]
     t0 = time.perf_counter()
+    ours = [m for m in modes if not m.startswith("orca")]
+    results = run_companion(SETS, ours, args.jobs)
+    peers = [(str(p), m) for m in modes if m.startswith("orca") for p in SETS]
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        results = list(pool.map(run_one, jobs, chunksize=2))
+        results += list(pool.map(run_one, peers, chunksize=2))
     wall = time.perf_counter() - t0
+    jobs = results
     by = {m: [r for r in results if r["mode"] == m] for m in modes}
     headers = [
         "mode",
@@ -157,8 +188,7 @@ def main(argv=None) -> int:
         with tempfile.TemporaryDirectory() as tmp:
             generate(Path(tmp), args.heldout_count, args.heldout_seed)
             held = sorted(Path(tmp).glob("*.toml"))
-            with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-                got = list(pool.map(run_one, [(str(p), "hybrid") for p in held], chunksize=2))
+            got = run_companion(held, ["hybrid"], args.jobs)
         hits = sorted(r["name"] for r in got if r["collisions"] > 0)
         body += (
             f"\n\nHeld out: {len(got)} worlds generated with `--seed {args.heldout_seed}` "
