@@ -16,6 +16,19 @@ takes the time (``now_s``) and does one control period's work:
    moment a person switches mode, nothing more is sent (hand back at once).
    A stop reason goes out once as ``STATUSTEXT`` and to the log.
 
+Faults: every stage (the link, mission loading, a scan into the obstacle map, the
+pose filter, the obstacle query, the supervisor and the backends it calls, the
+setpoint) runs guarded. An exception in one does not leave :meth:`Companion.step`:
+that step's decision is a safe stop (braking along the last path, see
+:meth:`companion.supervisor.Supervisor.safe_stop`) with the reason
+``fault in <stage>: <ExceptionType>``, which goes out as ``STATUSTEXT``; the
+traceback goes to the log once per distinct error (repeats: one line per
+``loop.statustext_period_s`` with their count); :attr:`Companion.faults` counts
+them per stage. A stage that raised leaves no half-done state behind: the pose
+filter and the obstacle map go back to their checkpoint from before it, a
+mission that failed to load is tried again on the next step (stopped meanwhile).
+The next step without a fault drives again.
+
 ``companion run`` calls it from a wall-clock loop on a real link;
 ``companion simulate`` from the lockstep harness with the simulator's clock.
 """
@@ -134,6 +147,12 @@ class Companion:
         self._engage_sent_s = -math.inf
         self._last_text: tuple[str, float] = ("", -math.inf)
         self._was_engaged = False
+        #: faults per stage ("pose_filter", "obstacle_map", "static planner", ...)
+        self.faults: dict[str, int] = {}
+        self._step_faults: list[str] = []  # stop reasons of this step's faults
+        self._fault_logged: dict[tuple, list] = {}  # error -> [last logged s, repeats since]
+        self._pending_mission = None  # a downloaded mission not loaded yet (its load raised)
+        self._last_obstacles: tuple = ()
 
     # ------------------------------------------------------------------ state
     @property
@@ -147,21 +166,45 @@ class Companion:
 
     # ------------------------------------------------------------------ one step
     def step(self, now_s: float) -> Decision:
-        """One control period (see the module docstring)."""
-        for event in self.link.update(now_s):
-            self._on_event(now_s, event)
-        self._fuse(now_s)
+        """One control period (see the module docstring); never raises."""
+        self._step_faults = []
+        ok, events = self._guarded("link", now_s, self.link.update, now_s)
+        for event in events if ok else ():
+            stage = "obstacle_map" if isinstance(event, ScanReceived) else "events"
+            self._guarded(stage, now_s, self._on_event, now_s, event)
+        if self._pending_mission is not None:
+            self._guarded("mission", now_s, self._load_pending, now_s)
+        checkpoint = self.filter.checkpoint()
+        if not self._guarded("pose_filter", now_s, self._fuse, now_s)[0]:
+            self.filter.restore(checkpoint)  # no half-done update: the state before it
         est = self.filter.estimate
+        ok, obstacles = self._guarded("obstacle_query", now_s, self._obstacles, now_s)
+        if ok:
+            self._last_obstacles = obstacles
         view = WorldView(
             t_s=now_s,
             estimate=est,
-            obstacles=self._obstacles(now_s),
+            obstacles=self._last_obstacles,
             seen=None if self.avoidance is AvoidanceMode.NONE else self.seen,
         )
-        decision = self.supervisor.step(view)
+        decision = None
+        if not self._step_faults:
+            ok, decision = self._guarded("supervisor", now_s, self.supervisor.step, view)
+            fault = self.supervisor.fault
+            if ok and fault is not None:
+                # a backend raised: the supervisor has stopped; count it and log the traceback
+                self._count_fault(fault[0], now_s, fault[1])
+        if self._step_faults or decision is None:
+            decision = self._safe_stop(view, self._step_faults[0])
         if decision.replanned:
-            self._report_plan(now_s)
-        self._maybe_engage(now_s, est)
+            self._guarded("report", now_s, self._report_plan, now_s)
+        self._guarded("engage", now_s, self._maybe_engage, now_s, est)
+        self._guarded("setpoint", now_s, self._command, now_s, decision)
+        self._guarded("report", now_s, self._report_stop, now_s, decision)
+        self.last_decision = decision
+        return decision
+
+    def _command(self, now_s: float, decision: Decision) -> None:
         engaged = self.engaged
         if engaged:
             self.link.send_velocity_yaw_rate(now_s, decision.speed_m_s, decision.yaw_rate_rad_s)
@@ -177,9 +220,56 @@ class Companion:
                 "engaged: armed and GUIDED, driving" if engaged else "not engaged: setpoints stop",
             )
             self._was_engaged = engaged
-        self._report_stop(now_s, decision)
-        self.last_decision = decision
-        return decision
+
+    # ------------------------------------------------------------------ faults
+    def _guarded(self, stage: str, now_s: float, fn, *args) -> tuple[bool, object]:
+        """``(True, fn(*args))``, or ``(False, None)`` with the fault recorded."""
+        try:
+            return True, fn(*args)
+        except Exception as exc:  # noqa: BLE001 - no fault in a stage may stop the loop
+            self._count_fault(stage, now_s, exc)
+            return False, None
+
+    def _count_fault(self, stage: str, now_s: float, exc: Exception) -> None:
+        """Count a fault, log its traceback (rate-limited), make it this step's stop reason."""
+        self.faults[stage] = self.faults.get(stage, 0) + 1
+        name = stage.replace("_", " ")
+        self._step_faults.append(f"fault in {name}: {type(exc).__name__}")
+        tb = exc.__traceback__
+        while tb is not None and tb.tb_next is not None:
+            tb = tb.tb_next
+        where = (tb.tb_frame.f_code.co_filename, tb.tb_lineno) if tb is not None else ()
+        key = (stage, type(exc).__name__, where)  # a distinct error: its type and origin
+        seen = self._fault_logged.get(key)
+        if seen is None:
+            if len(self._fault_logged) >= 100:
+                self._fault_logged.clear()  # bounded; an old error may be logged again
+            self._fault_logged[key] = [now_s, 0]
+            log.error("t=%.2f fault in %s", now_s, name, exc_info=exc)
+            return
+        seen[1] += 1
+        if now_s - seen[0] >= self.config.loop.statustext_period_s:
+            log.error(
+                "t=%.2f fault in %s again (%d times since %.1f s): %s: %s",
+                now_s, name, seen[1], seen[0], type(exc).__name__, exc,
+            )  # fmt: skip
+            seen[0], seen[1] = now_s, 0
+
+    def _safe_stop(self, view: WorldView, reason: str) -> Decision:
+        """The decision of a step with a fault: brake along the last path, else stop."""
+        try:
+            if view.estimate.initialized:
+                return self.supervisor.safe_stop(view, reason)
+        except Exception as exc:  # noqa: BLE001 - the last resort is a plain stop
+            log.error("t=%.2f safe stop failed: %s: %s", view.t_s, type(exc).__name__, exc)
+        return Decision(
+            t_s=view.t_s,
+            speed_m_s=0.0,
+            yaw_rate_rad_s=0.0,
+            backend="supervisor",
+            stop_reason=reason,
+            alarm=True,
+        )
 
     # ------------------------------------------------------------------ events
     def _on_event(self, now_s: float, event) -> None:
@@ -195,11 +285,16 @@ class Companion:
                 " armed" if event.armed else " disarmed",
             )
         elif isinstance(event, MissionDownloaded):
-            self._load_mission(now_s, event.mission)
+            # loaded after the events (_load_pending): tried again on every step if it raises
+            self._pending_mission = event.mission
         elif isinstance(event, MissionDownloadFailed):
             log.warning("t=%.2f mission download failed: %s", now_s, event.reason)
         elif isinstance(event, ScanReceived):
             self._on_scan(now_s, event.scan)
+
+    def _load_pending(self, now_s: float) -> None:
+        self._load_mission(now_s, self._pending_mission)
+        self._pending_mission = None
 
     def _load_mission(self, now_s: float, mission) -> None:
         items = list(mission.items)
@@ -255,6 +350,8 @@ class Companion:
             self._used_attitude = att
             f.update_heading(att.t_s, float(yaw_ned_to_enu(att.yaw_ned_rad)))
             f.update_yaw_rate(att.t_s, -att.yaw_rate_ned_rad_s)
+        if not f.finite:
+            raise FloatingPointError("pose filter state is not finite")
 
     def _on_scan(self, now_s: float, scan) -> None:
         est = self.filter.estimate
@@ -270,10 +367,15 @@ class Companion:
             frame=scan.frame,
         )
         pts = scan_to_points(s, est.x_m, est.y_m, est.heading_rad)
-        self.seen.add(pts)
-        self.obstacle_map.update(
-            pts, position_sigma_m=est.position_sigma_m, heading_sigma_rad=est.heading_sigma_rad
-        )
+        checkpoint = self.obstacle_map.checkpoint()
+        try:
+            self.obstacle_map.update(
+                pts, position_sigma_m=est.position_sigma_m, heading_sigma_rad=est.heading_sigma_rad
+            )
+        except Exception:
+            self.obstacle_map.restore(checkpoint)  # no half-folded scan
+            raise
+        self.seen.add(pts)  # after the map: a scan the map refused does not clear space
 
     def _obstacles(self, now_s: float):
         if self.avoidance is AvoidanceMode.NONE:

@@ -220,6 +220,7 @@ def run_simulation(
         "moving_obstacles": movers.report(),
         "truth": truth_report,
         "last_stop_reason": app.last_decision.stop_reason if app.last_decision else None,
+        "faults": dict(app.faults),
     }
     if vo_at_s:
         report["vo_snapshots"] = [v.as_dict() for v in vo_snaps]

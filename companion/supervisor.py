@@ -18,6 +18,7 @@ a :class:`Decision` out. No sockets, no clocks.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import enum
 import math
@@ -203,6 +204,22 @@ class Decision:
     s_m: float = math.nan
 
 
+@contextlib.contextmanager
+def in_stage(stage: str):
+    """Tag an exception raised inside with the stage it came from (``exc.stage``).
+
+    The supervisor names the stage in the stop reason of a backend that raised
+    ("static planner failed: ..."); the innermost tag wins.
+    """
+    try:
+        yield
+    except Exception as exc:
+        if getattr(exc, "stage", None) is None:
+            with contextlib.suppress(AttributeError):
+                exc.stage = stage
+        raise
+
+
 def _stop(t_s: float, backend: str, reason: str, **kw) -> Decision:
     return Decision(
         t_s=t_s, speed_m_s=0.0, yaw_rate_rad_s=0.0, backend=backend, stop_reason=reason, **kw
@@ -291,6 +308,7 @@ class StaticPlannerBackend:
         self._next_try_s = -math.inf
         self._refits_counted: set[tuple[int, int]] = set()
         self.counters = dict.fromkeys(COUNTERS, 0)
+        self.brake_errors = 0  # braking steps whose path or arcs raised (see brake)
 
     @property
     def replans(self) -> int:
@@ -410,7 +428,8 @@ class StaticPlannerBackend:
         cmd = None
         why = self._blocked_reason(circles)
         if self.tracker is not None:
-            cmd = self.tracker.step(est.x_m, est.y_m, est.heading_rad, est.speed_m_s)
+            with in_stage("tracker"):
+                cmd = self.tracker.step(est.x_m, est.y_m, est.heading_rad, est.speed_m_s)
             if (
                 why is None
                 and abs(cmd.cross_track_m) > self.params.replan_cross_track_m
@@ -432,7 +451,8 @@ class StaticPlannerBackend:
         replanned = False
         if why is not None and t >= self._next_try_s and self._should_try(t, circles):
             self._last_attempt_s = t
-            result = self._plan(view, circles)
+            with in_stage("planner"):
+                result = self._plan(view, circles)
             if (
                 result.ok
                 and not handed_back
@@ -448,7 +468,8 @@ class StaticPlannerBackend:
             if result is not None:
                 replanned = self._adopt(t, result, circles)
             if replanned:
-                cmd = self.tracker.step(est.x_m, est.y_m, est.heading_rad, est.speed_m_s)
+                with in_stage("tracker"):
+                    cmd = self.tracker.step(est.x_m, est.y_m, est.heading_rad, est.speed_m_s)
         if self.tracker is None:
             # never had a path on this mission: brake (steering the best arc while moving)
             return self.brake(
@@ -691,7 +712,11 @@ class StaticPlannerBackend:
         if not self._stopping:
             self.counters["stops_while_moving"] += 1
         self._stopping = True
-        yaw = self._braking_yaw_rate(view, v_now)
+        try:
+            yaw = self._braking_yaw_rate(view, v_now)
+        except Exception:  # noqa: BLE001 - the brake must not fail: brake straight
+            self.brake_errors += 1
+            yaw = 0.0
         return Decision(
             t_s=t,
             speed_m_s=speed,
@@ -717,7 +742,11 @@ class StaticPlannerBackend:
         path_cmd = None
         path_key = None
         if self.tracker is not None and self.result is not None:
-            path_cmd = self.tracker.step(est.x_m, est.y_m, est.heading_rad, est.speed_m_s)
+            try:
+                path_cmd = self.tracker.step(est.x_m, est.y_m, est.heading_rad, est.speed_m_s)
+            except Exception:  # noqa: BLE001 - a failed tracker: brake on the arcs alone
+                self.brake_errors += 1
+        if path_cmd is not None:
             traj = self.result.trajectory
             d_stop = stopping_distance_m(v_now, at, lag)
             s0 = path_cmd.s_m
@@ -913,6 +942,8 @@ class Supervisor:
         self.route: MissionRoute | None = None
         self.active: str | None = None
         self.last_error: str | None = None
+        #: (stage, exception) of a backend that raised in the last step, else None
+        self.fault: tuple[str, Exception] | None = None
 
     def set_route(self, route: MissionRoute | None) -> None:
         self.route = route
@@ -921,6 +952,7 @@ class Supervisor:
 
     def step(self, view: WorldView) -> Decision:
         t = view.t_s
+        self.fault = None
         if self.route is None:
             return _stop(t, "supervisor", "no mission")
         est = view.estimate
@@ -939,11 +971,18 @@ class Supervisor:
                     continue
                 decision = backend.step(view)
             except Exception as exc:  # noqa: BLE001 - any backend failure stops the vehicle
-                self.last_error = f"{backend.name} failed: {type(exc).__name__}: {exc}"
+                stage = getattr(exc, "stage", None)
+                where = backend.name if stage is None else f"{backend.name} {stage}"
+                self.fault = (where, exc)
+                self.last_error = f"{where} failed: {type(exc).__name__}: {_short(exc)}"
                 return self._safe_stop(view, self.last_error)
             self.active = backend.name
             return decision
         return self._safe_stop(view, "no backend wants control")
+
+    def safe_stop(self, view: WorldView, reason: str) -> Decision:
+        """A stop with an alarm for a fault outside the supervisor (see :meth:`_safe_stop`)."""
+        return self._safe_stop(view, reason)
 
     def _safe_stop(self, view: WorldView, reason: str) -> Decision:
         """Stop with an alarm, braking while steering along the last path if a backend can.
@@ -962,3 +1001,9 @@ class Supervisor:
                 break
             return dataclasses.replace(d, backend="supervisor")
         return _stop(view.t_s, "supervisor", reason, alarm=True)
+
+
+def _short(exc: Exception, n: int = 60) -> str:
+    """An exception's message cut to ``n`` characters (stop reasons go out as STATUSTEXT)."""
+    text = str(exc)
+    return text if len(text) <= n else text[: n - 3] + "..."

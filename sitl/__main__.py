@@ -79,7 +79,30 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--arm", action="store_true", help="arm when ready")
     p.add_argument("--mode", choices=_MODES, help="mode to enter when ready")
+    p.add_argument(
+        "--gps-dropout",
+        action="append",
+        default=[],
+        metavar="START:DURATION",
+        help="a GPS dropout (repeatable): from START s of simulated time for DURATION s, no "
+        "new position fix and no GLOBAL_POSITION_INT, GPS_RAW_INT or LOCAL_POSITION_NED",
+    )
     return p
+
+
+def _dropouts(values: list[str]) -> tuple[tuple[float, float], ...]:
+    """``["12:2", "30:0.5"]`` -> ``((12.0, 2.0), (30.0, 0.5))``; SettingsError when malformed."""
+    out = []
+    for v in values:
+        start, sep, duration = v.partition(":")
+        try:
+            if not sep:
+                raise ValueError
+            pair = (float(start), float(duration))
+        except ValueError:
+            raise SettingsError("gps_dropout", f"needs START:DURATION in s, got {v!r}") from None
+        out.append(pair)
+    return tuple(out)
 
 
 def _bound_url(url: str, transport) -> str:
@@ -110,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
             mode=Mode[args.mode] if args.mode else None,
             ready_after_s=args.ready_after_s,
             record_trace=args.trace is not None,
+            gps_dropouts_s=_dropouts(args.gps_dropout),
         )
         if args.speedup <= 0:
             raise SettingsError("speedup", f"must be > 0, got {args.speedup:g}")

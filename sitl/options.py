@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 
 from companion.settings import SettingsError, check_ranges, param
 
@@ -110,6 +111,13 @@ class SimOptions:
         gt=0,
     )
     record_trace: bool = param(True, doc="keep the truth of every physics step for the trace CSV")
+    gps_dropouts_s: tuple[tuple[float, float], ...] = param(
+        (),
+        doc="GPS dropouts as (start, duration) pairs: no new position fix and no "
+        "GLOBAL_POSITION_INT, GPS_RAW_INT or LOCAL_POSITION_NED from start for duration",
+        unit="s",
+        ge=0,
+    )
 
     def __post_init__(self) -> None:
         check_ranges(self)
@@ -120,6 +128,11 @@ class SimOptions:
                 raise SettingsError("mode", f"not a Rover mode number: {self.mode!r}") from None
         if self.mode is Mode.INITIALISING:
             raise SettingsError("mode", "INITIALISING cannot be requested")
+        for i, pair in enumerate(self.gps_dropouts_s):
+            if len(pair) != 2 or not all(math.isfinite(float(v)) for v in pair):
+                raise SettingsError(
+                    f"gps_dropouts_s[{i}]", f"needs (start, duration), finite, got {pair!r}"
+                )
         if self.mission_timeout_s <= self.mission_resend_s:
             raise SettingsError(
                 "mission_timeout_s",

@@ -60,6 +60,9 @@ _CAPABILITIES = (
     | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
     | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
 )
+#: What a GPS dropout (``SimOptions.gps_dropouts_s``) silences.
+_GPS_MESSAGES = ("GPS_RAW_INT", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")
+
 _SENSORS = (
     M.MAV_SYS_STATUS_SENSOR_3D_GYRO
     | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -1136,13 +1139,23 @@ class Simulator:
         self._head_err2 += eh * eh
 
     def _send_now(self, name: str) -> None:
+        if name in _GPS_MESSAGES and self.gps_out(self.t_s):
+            return  # a GPS dropout: nothing to send
         msg = self._build(name, self.t_s)
         if msg is not None:
             self._broadcast(msg)
 
+    def gps_out(self, t_s: float) -> bool:
+        """Is ``t_s`` inside one of the options' GPS dropouts (``gps_dropouts_s``)?"""
+        return any(t0 <= t_s < t0 + d for t0, d in self.options.gps_dropouts_s)
+
     def _publish(self, t_s: float, centres) -> None:
         self._built = {}
-        if self.ready and self._n >= self._next_fix_n:
+        gps_out = bool(self.options.gps_dropouts_s) and self.gps_out(t_s)
+        if gps_out:
+            # a receiver without a fix: no new fix, and no position message goes out
+            self._built = dict.fromkeys(_GPS_MESSAGES)
+        if self.ready and self._n >= self._next_fix_n and not gps_out:
             self._new_fix(t_s)
             self._next_fix_n = self._n + self._fix_period_steps
         if self._n >= self._next_scan_n:
@@ -1158,8 +1171,11 @@ class Simulator:
                     continue
                 nd = due[name] + iv
                 due[name] = nd if nd > t_s else t_s + iv
-                msg = self._built.get(name)
-                if msg is None:
+                if name in self._built:
+                    msg = self._built[name]
+                    if msg is None:
+                        continue  # not published now (a GPS dropout)
+                else:
                     msg = self._build(name, t_s)
                     if msg is None:
                         continue

@@ -89,6 +89,7 @@ Everything is pure and deterministic: time comes in with each scan.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 
@@ -756,6 +757,13 @@ def _solve_circles(pts, w, o, edges, r_prior, s_prior, c0, params: ObstacleMapPa
 # --------------------------------------------------------------------------- tracking
 
 
+# ObstacleMap attributes that :meth:`ObstacleMap.checkpoint` saves (the rest are
+# parameters and caches)
+_MAP_STATE = frozenset(
+    "_tracks _next_id _t_s last_fits _x _P _ids _t _rad _seen _moving _alive _slot_track _free".split()
+)
+
+
 @dataclasses.dataclass(eq=False)
 class _Track:
     track_id: int
@@ -877,6 +885,21 @@ class ObstacleMap:
     def t_s(self) -> float:
         """Time of the latest scan used, s."""
         return self._t_s
+
+    def checkpoint(self) -> dict:
+        """The map's state, to :meth:`restore` after an :meth:`update` that raised.
+
+        A copy of the tracks and their arrays; the reported
+        :class:`TrackedObstacle` objects (frozen) are shared, not copied.
+        """
+        state = {k: v for k, v in vars(self).items() if k in _MAP_STATE}
+        memo = {id(tr.report): tr.report for tr in self._tracks.values() if tr.report is not None}
+        return copy.deepcopy(state, memo)
+
+    def restore(self, checkpoint: dict) -> None:
+        """Go back to the state of a :meth:`checkpoint` (of this map)."""
+        vars(self).update(checkpoint)
+        self._out, self._out_at = {}, {}  # caches of reported tuples: rebuilt
 
     def update(
         self,

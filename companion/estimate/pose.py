@@ -305,6 +305,60 @@ class PoseFilter:
         self._stale = 0
         self._relocations = 0
 
+    # ------------------------------------------------------------------ checkpoints
+
+    def checkpoint(self) -> object:
+        """The filter's whole state, to :meth:`restore` after an update that failed.
+
+        An exception part-way through an update can leave the state half changed;
+        the caller takes a checkpoint before a batch of predictions and updates and
+        restores it when one of them raises (or :attr:`finite` turns false).
+        """
+        ekf = self._ekf
+        return (
+            ekf.x.copy(),
+            ekf.P.copy(),
+            self._t_s,
+            self._speed_cmd,
+            self._yaw_rate_cmd,
+            self._has_position,
+            self._has_heading,
+            dict(self._last_t),
+            {k: dataclasses.replace(v) for k, v in self._streaks.items()},
+            self._last_position_t_s,
+            self._rejected,
+            self._stale,
+            self._relocations,
+        )
+
+    def restore(self, checkpoint: object) -> None:
+        """Go back to the state of a :meth:`checkpoint` (of this filter)."""
+        (
+            x,
+            P,
+            self._t_s,
+            self._speed_cmd,
+            self._yaw_rate_cmd,
+            self._has_position,
+            self._has_heading,
+            last_t,
+            streaks,
+            self._last_position_t_s,
+            self._rejected,
+            self._stale,
+            self._relocations,
+        ) = checkpoint
+        ekf = self._ekf
+        ekf.x, ekf.P = x.copy(), P.copy()
+        ekf.x_prior, ekf.P_prior = x.copy(), P.copy()
+        self._last_t = dict(last_t)
+        self._streaks = {k: dataclasses.replace(v) for k, v in streaks.items()}
+
+    @property
+    def finite(self) -> bool:
+        """Are the state and its covariance free of NaN and infinities?"""
+        return bool(np.isfinite(self._ekf.x).all() and np.isfinite(self._ekf.P).all())
+
     # ------------------------------------------------------------------ prediction
 
     @property
@@ -644,6 +698,8 @@ class PoseFilter:
         gate_chi2: float,
     ) -> UpdateStatus:
         ekf = self._ekf
+        if not np.isfinite(z).all():
+            raise ValueError(f"{kind} measurement is not finite: {z.tolist()}")
         y = residual(z, hx(ekf.x))
         S = H @ ekf.P @ H.T + R
         d2 = float(y @ np.linalg.solve(S, y))

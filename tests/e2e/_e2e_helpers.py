@@ -155,12 +155,15 @@ class LockstepRig:
         plant: Scenario | None = None,
         engage: bool = True,
         physics_dt_s: float = 0.01,
+        sim_options: dict | None = None,
     ):
         self.scenario = scenario
         self.config = (config or Config()).with_vehicle(scenario.vehicle)
         self.sim = Simulator(
             scenario=plant or scenario,
-            options=SimOptions(physics_dt_s=physics_dt_s, preload_mission=True),
+            options=SimOptions(
+                physics_dt_s=physics_dt_s, preload_mission=True, **(sim_options or {})
+            ),
         )
         mine, theirs = pipe("companion")
         self.tap = TapTransport(theirs, clock=lambda: self.sim.t_s)
