@@ -35,6 +35,7 @@ The next step without a fault drives again.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 
@@ -192,9 +193,10 @@ class Companion:
             ok, decision = self._guarded("supervisor", now_s, self.supervisor.step, view)
             fault = self.supervisor.fault
             if ok and fault is not None:
-                # a backend raised: the supervisor has stopped; count it and log the traceback
+                # a backend raised: the supervisor has braked; count it, log the traceback
                 self._count_fault(fault[0], now_s, fault[1])
-        if self._step_faults or decision is None:
+                decision = dataclasses.replace(decision, stop_reason=self._step_faults[-1])
+        if decision is None:  # a stage before the supervisor, or the supervisor, raised
             decision = self._safe_stop(view, self._step_faults[0])
         if decision.replanned:
             self._guarded("report", now_s, self._report_plan, now_s)
