@@ -760,8 +760,11 @@ def _solve_circles(pts, w, o, edges, r_prior, s_prior, c0, params: ObstacleMapPa
 # ObstacleMap attributes that :meth:`ObstacleMap.checkpoint` saves (the rest are
 # parameters and caches)
 _MAP_STATE = frozenset(
-    "_tracks _next_id _t_s last_fits _x _P _ids _t _rad _seen _moving _alive _slot_track _free".split()
-)
+    {
+        "_tracks", "_next_id", "_t_s", "last_fits", "_x", "_P", "_ids", "_t", "_rad", "_seen",
+        "_moving", "_alive", "_slot_track", "_free",
+    }
+)  # fmt: skip
 
 
 @dataclasses.dataclass(eq=False)

@@ -47,7 +47,9 @@ def _run(duration_s: float):
 
 
 def _stops(rig):
-    return [(t, d) for t, d, _ in rig.decisions if d.stop_reason and "not trustworthy" in d.stop_reason]
+    return [
+        (t, d) for t, d, _ in rig.decisions if d.stop_reason and "not trustworthy" in d.stop_reason
+    ]
 
 
 def test_a_short_dropout_is_ridden_through():

@@ -88,7 +88,9 @@ def _run(inject, *, monkeypatch=None):
     finite = []
     ok = rig.run(
         SCENARIO.time_limit_s,
-        until=lambda: finite.append(np.isfinite(rig.app.estimate.cov).all()) or rig.sim.reached_goal,
+        until=lambda: (
+            finite.append(np.isfinite(rig.app.estimate.cov).all()) or rig.sim.reached_goal
+        ),
     )
     return rig, ok, finite
 
