@@ -89,7 +89,6 @@ Everything is pure and deterministic: time comes in with each scan.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import math
 
@@ -895,9 +894,29 @@ class ObstacleMap:
         A copy of the tracks and their arrays; the reported
         :class:`TrackedObstacle` objects (frozen) are shared, not copied.
         """
-        state = {k: v for k, v in vars(self).items() if k in _MAP_STATE}
-        memo = {id(tr.report): tr.report for tr in self._tracks.values() if tr.report is not None}
-        return copy.deepcopy(state, memo)
+        # a copy of each track (its arrays copied, its frozen report shared) and of the
+        # map's arrays; the slot list points at the copies (an explicit copy: a deepcopy
+        # of the map cost a quarter of a control step with ~80 tracks held)
+        tracks = {
+            tid: dataclasses.replace(tr, x=tr.x.copy(), P=tr.P.copy())
+            for tid, tr in self._tracks.items()
+        }
+        by_old = {id(tr): tracks[tr.track_id] for tr in self._tracks.values()}
+        state = {}
+        for k, v in vars(self).items():
+            if k not in _MAP_STATE:
+                continue
+            if k == "_tracks":
+                state[k] = tracks
+            elif k == "_slot_track":
+                state[k] = [None if tr is None else by_old.get(id(tr), tr) for tr in v]
+            elif isinstance(v, np.ndarray):
+                state[k] = v.copy()
+            elif isinstance(v, list):
+                state[k] = list(v)
+            else:
+                state[k] = v  # numbers and tuples of frozen fits
+        return state
 
     def restore(self, checkpoint: dict) -> None:
         """Go back to the state of a :meth:`checkpoint` (of this map)."""
