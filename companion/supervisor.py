@@ -112,13 +112,6 @@ class SupervisorParams:
         ge=0,
         le=5,
     )
-    obstacle_sigma_cap_m: float = param(
-        0.5,
-        doc="... but never grown by more than this (a track first seen at the range limit "
-        "has a radius sigma of metres: growing it by all of it blocks paths that are clear)",
-        unit="m",
-        ge=0,
-    )
     stop_margin_m: float = param(
         1.0,
         doc="the speed can always stop this far short of the first point not known free",
@@ -354,8 +347,7 @@ class StaticPlannerBackend:
                 if hit is not None and hit[0] is o:
                     c = hit[1]
                 else:
-                    grow = min(f * max(o.radius_sigma_m, 0.0), self.params.obstacle_sigma_cap_m)
-                    c = Circle(o.center_m, o.radius_m + grow)
+                    c = Circle(o.center_m, o.radius_m + f * max(o.radius_sigma_m, 0.0))
                 now[id(o)] = (o, c)
                 out.append(c)
             self._circle_of = now
