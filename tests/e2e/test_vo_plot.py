@@ -34,7 +34,7 @@ from _e2e_helpers import REPO, SCENARIOS  # noqa: E402
 CROSSER = SCENARIOS / "moving" / "moving-crosser-perp-000.toml"  # 4.3 m/s crosser, t ~ 8.8 s
 HEAD_ON = SCENARIOS / "moving" / "moving-head-on-000.toml"  # collides at ~10 s driven blind
 CONTROL_DT_S = 1.0 / 20.0  # the default loop rate, 20 Hz
-DPI, WIDTH_IN, TOP_IN, ROW_IN = 110, 15.0, 7.0, 5.0  # companion.plot_run's figure
+DPI, WIDTH_IN, TOP_IN, ROW_IN = 110, 15.0, 7.0, 5.0  # companion.cli.plot_run's figure
 
 
 def _png_size(path: Path) -> tuple[int, int]:
@@ -96,7 +96,7 @@ def test_snapshots_hold_the_tracks_and_an_admissible_choice(crosser_run, tmp_pat
     assert rep["vo_at_missed_s"] == []
 
     # the plot: one row per snapshot, and none without
-    from companion.plot_run import plot_run
+    from companion.cli.plot_run import plot_run
 
     png = plot_run(res, tmp_path / "run.png")
     assert _png_size(png) == _expected_px(2)

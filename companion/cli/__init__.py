@@ -272,7 +272,7 @@ def run_plan(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise CliError(f"--out {args.out}: cannot write: {exc.strerror or exc}") from None
     if args.plot:
-        from companion.plot import plot_plan
+        from companion.cli.plot import plot_plan
 
         try:
             plot_plan(result, args.plot, title=name)
@@ -299,7 +299,7 @@ COMMANDS: list[Command] = [
 ]
 
 # "module:attribute" of further Command objects (e.g. "companion.app:RUN_COMMAND").
-PLUGINS: list[str] = ["companion.commands:COMMANDS"]
+PLUGINS: list[str] = ["companion.cli.commands:COMMANDS"]
 
 
 def _all_commands() -> list[Command]:

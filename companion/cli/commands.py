@@ -224,7 +224,7 @@ def _simulate(args: argparse.Namespace, scenario_path: Path) -> int:
         t.rows = list(result.trace)
         t.write_csv(args.trace)
     if args.plot:
-        from companion.plot_run import plot_run
+        from companion.cli.plot_run import plot_run
 
         plot_run(result, args.plot)
     print(_summary(rep, args))

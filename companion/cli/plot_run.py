@@ -36,7 +36,7 @@ from matplotlib.patches import Circle as CirclePatch  # noqa: E402
 from matplotlib.patches import FancyArrowPatch, Rectangle, Wedge  # noqa: E402
 from matplotlib.patches import Polygon as PolygonPatch  # noqa: E402
 
-from companion.plot import _corridor, _fill, _outline  # noqa: E402
+from companion.cli.plot import _corridor, _fill, _outline  # noqa: E402
 
 __all__ = ["plot_run", "accelerations"]
 
