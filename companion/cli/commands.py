@@ -34,7 +34,7 @@ from companion.cli import CliError, Command
 
 __all__ = ["COMMANDS", "DEFAULT_SCENARIO"]
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 #: The embedded default of ``companion demo`` (and ``make demo``): paper Fig. 13,
 #: a known route and three unknown static obstacles found one by one.
 DEFAULT_SCENARIO = REPO / "configs" / "scenarios" / "paper-fig13.toml"
