@@ -306,6 +306,8 @@ class StaticPlannerBackend:
         self._stopping = False
         self._held = False  # at rest, held by the free distance ahead
         self._next_try_s = -math.inf
+        self._rows_of: tuple = (None, np.zeros((0, 3)))  # (circles, their rows)
+        self._free_memo: tuple = (None, math.inf)  # (step key, free distance)
         self._refits_counted: set[tuple[int, int]] = set()
         self.counters = dict.fromkeys(COUNTERS, 0)
         self.brake_errors = 0  # braking steps whose path or arcs raised (see brake)
@@ -616,8 +618,32 @@ class StaticPlannerBackend:
             0.0, 0.5 * (math.hypot(v.length_m, v.width_m) - v.width_m)
         )
 
+    def _circle_rows(self) -> np.ndarray:
+        """The seen circles (bare, with their uncertainty growth) as (O, 3) rows, m.
+
+        Built once per tuple of circles (the map returns the same tuple until a scan
+        changes it), not in every step's free-distance and braking checks.
+        """
+        circles = self._seen_circles
+        if self._rows_of[0] is not circles:
+            rows = np.array([[c.center_m[0], c.center_m[1], c.radius_m] for c in circles], float)
+            self._rows_of = (circles, rows.reshape(-1, 3))
+        return self._rows_of[1]
+
     def _free_ahead(self, view: WorldView, s_m: float) -> float:
-        """Arc length from ``s_m`` to the first point of the path not known free, m."""
+        """Arc length from ``s_m`` to the first point of the path not known free, m.
+
+        Asked twice in a step that weighs a new path against the current one: the
+        second time it is the first's value.
+        """
+        key = (view.t_s, s_m, self.result, self._seen_circles, view.seen)
+        if self._free_memo[0] == key:
+            return self._free_memo[1]
+        free = self._free_distance(view, s_m)
+        self._free_memo = (key, free)
+        return free
+
+    def _free_distance(self, view: WorldView, s_m: float) -> float:
         if self.avoidance is AvoidanceMode.NONE or self.result is None:
             return math.inf
         traj = self.result.trajectory
@@ -635,12 +661,10 @@ class StaticPlannerBackend:
         # never closer than 10 cm beyond the body's side
         half = 0.5 * self.vehicle.width_m
         grow = max(self.result.request.grow_m - self.params.obstacle_change_m, half + 0.1)
-        circles = self._seen_circles
-        obs = (
-            np.array([[c.center_m[0], c.center_m[1], c.radius_m + grow] for c in circles], float)
-            if circles
-            else None
-        )
+        obs = None
+        if self._seen_circles:
+            obs = self._circle_rows().copy()
+            obs[:, 2] += grow
         seen = None
         space = view.seen
         if space is not None and self.params.sensing_horizon:
@@ -679,7 +703,7 @@ class StaticPlannerBackend:
         at = self.limits.max_tangential_accel_m_s2
         length = stopping_distance_m(v_now, at, self.vehicle.speed_time_constant_s)
         pts = arc_points(est.x_m, est.y_m, est.heading_rad, np.array([curvature_1_m]), length, 16)
-        obs = np.array([[c.center_m[0], c.center_m[1], c.radius_m] for c in circles], float)
+        obs = self._circle_rows()
         return bool(
             clearance_m(pts, obstacles_m=obs, body_radius_m=0.5 * self.vehicle.width_m)[0] > 0
         )
@@ -732,9 +756,7 @@ class StaticPlannerBackend:
         at = self.limits.max_tangential_accel_m_s2
         lag = self.vehicle.speed_time_constant_s
         half = 0.5 * self.vehicle.width_m
-        obs = np.array(
-            [[c.center_m[0], c.center_m[1], c.radius_m] for c in self._seen_circles], float
-        ).reshape(-1, 3)
+        obs = self._circle_rows()
         region = None
         if self.result is not None and self.result.checker is not None:
             region = self.result.checker.region

@@ -41,6 +41,24 @@ from companion.cli.plot import _corridor, _fill, _outline  # noqa: E402
 __all__ = ["plot_run", "accelerations"]
 
 
+def _sensor_wedge(ax, sensor, x_m: float, y_m: float, heading_rad: float, *, alpha: float):
+    """The sensor's sector (range, field of view bisected by the heading) at a pose."""
+    h = math.degrees(heading_rad)
+    fov = sensor.fov_deg
+    ax.add_patch(
+        Wedge(
+            (x_m, y_m),
+            sensor.range_m,
+            h - fov / 2,
+            h + fov / 2,
+            color="gold",
+            alpha=alpha,
+            lw=0,
+            zorder=1,
+        )
+    )
+
+
 def accelerations(trace: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(t_s, tangential, radial) accelerations from a truth trace.
 
@@ -74,21 +92,8 @@ def plot_run(result, path: str | Path, *, title: str = "") -> Path:
     ax.plot(wp[:, 0], wp[:, 1], "s", color="0.35", ms=4, zorder=2)
 
     # sensor sector snapshots
-    fov = sc.sensor.fov_deg
     for snap in result.sensor_snapshots:
-        h = math.degrees(snap.heading_rad)
-        ax.add_patch(
-            Wedge(
-                (snap.x_m, snap.y_m),
-                sc.sensor.range_m,
-                h - fov / 2,
-                h + fov / 2,
-                color="gold",
-                alpha=0.12,
-                lw=0,
-                zorder=1,
-            )
-        )
+        _sensor_wedge(ax, sc.sensor, snap.x_m, snap.y_m, snap.heading_rad, alpha=0.12)
 
     # obstacles: start (filled) and track
     n_obs = len(sc.obstacles)
@@ -483,20 +488,7 @@ def _plot_vo_map(ax, snap, sc, trace) -> None:
     if outer is not None:
         _fill(ax, outer, color="0.92", zorder=0)
         _outline(ax, outer, color="0.45", lw=1.0, zorder=1)
-    h = math.degrees(tr.heading_rad)
-    fov = sc.sensor.fov_deg
-    ax.add_patch(
-        Wedge(
-            (tr.x_m, tr.y_m),
-            sc.sensor.range_m,
-            h - fov / 2,
-            h + fov / 2,
-            color="gold",
-            alpha=0.15,
-            lw=0,
-            zorder=1,
-        )
-    )
+    _sensor_wedge(ax, sc.sensor, tr.x_m, tr.y_m, tr.heading_rad, alpha=0.15)
     if trace.size:
         past = trace[:, 0] <= snap.t_s + 1e-9
         ax.plot(trace[past, 1], trace[past, 2], "-", color="crimson", lw=1.2, zorder=3)
