@@ -14,6 +14,14 @@ goal is reached with ``--until-goal``, or until SIGINT/SIGTERM, then writes
 the ground-truth report (``--report FILE``, else to stdout) and the trace
 (``--trace FILE``). A bad scenario file or option: a message naming the
 field on stderr and exit code 2.
+
+MAVLink 2 signing: ``--signing-key-env VAR`` (the key in environment variable
+VAR) or ``--signing-key-file FILE``; the key is 64 hex digits or a passphrase
+(SHA-256, as MAVProxy's ``signing setup``), and never appears in argv or the
+output (only its fingerprint). The simulator then signs everything, accepts
+commands, setpoints, mode changes, mission uploads and parameter writes only
+when signed with that key, and still answers unsigned read-only traffic
+unless ``--signing-reject-unsigned``.
 """
 
 from __future__ import annotations
@@ -21,7 +29,9 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import time
 
+from companion.link.signing import load_key, timestamp_from_unix
 from companion.link.transport import TransportError, open_transport
 from companion.scenario import load_scenario
 from companion.settings import SettingsError
@@ -87,6 +97,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="a GPS dropout (repeatable): from START s of simulated time for DURATION s, no "
         "new position fix and no GLOBAL_POSITION_INT, GPS_RAW_INT or LOCAL_POSITION_NED",
     )
+    sign = p.add_argument_group("MAVLink 2 signing")
+    key = sign.add_mutually_exclusive_group()
+    key.add_argument(
+        "--signing-key-env",
+        metavar="VAR",
+        help="sign with the key in environment variable VAR (64 hex digits or a passphrase)",
+    )
+    key.add_argument(
+        "--signing-key-file", metavar="FILE", help="sign with the key in FILE (hex or passphrase)"
+    )
+    sign.add_argument(
+        "--signing-reject-unsigned",
+        action="store_true",
+        help="with a key, refuse even unsigned read-only traffic (heartbeats, downloads)",
+    )
     return p
 
 
@@ -123,6 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         scenario = load_scenario(args.scenario)
+        key = load_key(env=args.signing_key_env or "", file=args.signing_key_file or "", field="")
         options = SimOptions(
             physics_dt_s=args.physics_dt_s,
             seed=args.seed,
@@ -134,6 +160,9 @@ def main(argv: list[str] | None = None) -> int:
             ready_after_s=args.ready_after_s,
             record_trace=args.trace is not None,
             gps_dropouts_s=_dropouts(args.gps_dropout),
+            signing_key=key,
+            signing_allow_unsigned_reads=not args.signing_reject_unsigned,
+            signing_timestamp=timestamp_from_unix(time.time()) if key is not None else 0,
         )
         if args.speedup <= 0:
             raise SettingsError("speedup", f"must be > 0, got {args.speedup:g}")
@@ -166,6 +195,13 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     clock = "lockstep" if args.lockstep else f"speedup {args.speedup:g}"
+    if options.signing_key is not None:
+        unsigned = "refused" if args.signing_reject_unsigned else "answered if read-only"
+        print(
+            f"sitl: signing on (key fingerprint {options.signing_key.fingerprint}, "
+            f"unsigned traffic {unsigned})",
+            flush=True,
+        )
     print(
         f"sitl: ready {' '.join(ready) or '(no endpoints)'} "
         f"scenario={scenario.name} seed={sim.seed} clock={clock}",

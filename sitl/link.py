@@ -9,7 +9,9 @@
 * :class:`Endpoint` is one named link: its transport (impaired or not), its
   own :class:`~companion.link.codec.Codec` (system 1, component 1: its own
   sequence numbers and parser) and its own telemetry intervals, as each
-  ArduPilot serial port has its own stream rates.
+  ArduPilot serial port has its own stream rates. With signing, the endpoints
+  of one simulator share one :class:`~companion.link.signing.Signing` (key,
+  timestamp, streams heard) and each signs with its own link id.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import random
 from collections.abc import Callable
 
 from companion.link.codec import Codec, mavlink
+from companion.link.signing import Signing
 
 __all__ = ["ImpairedTransport", "Endpoint", "STREAM_GROUPS", "MESSAGE_IDS"]
 
@@ -149,10 +152,18 @@ class Endpoint:
         Simulated time each streamed message is next due, s.
     """
 
-    def __init__(self, name: str, transport, default_rates_hz: dict[str, float]):
+    def __init__(
+        self,
+        name: str,
+        transport,
+        default_rates_hz: dict[str, float],
+        *,
+        signing: Signing | None = None,
+        link_id: int = 0,
+    ):
         self.name = name
         self.transport = transport
-        self.codec = Codec(1, 1, keep_unknown=True)
+        self.codec = Codec(1, 1, keep_unknown=True, signing=signing, link_id=link_id)
         self.datagram = bool(getattr(transport, "datagram", True))
         self.defaults_s = {k: (1.0 / v if v > 0 else 0.0) for k, v in default_rates_hz.items()}
         self.intervals_s: dict[str, float] = dict(self.defaults_s)

@@ -14,6 +14,7 @@ import dataclasses
 import enum
 import math
 
+from companion.link.signing import SigningKey
 from companion.settings import SettingsError, check_ranges, param
 
 __all__ = ["Mode", "SimOptions", "DEFAULT_RATES_HZ"]
@@ -119,8 +120,28 @@ class SimOptions:
         ge=0,
     )
 
+    signing_key: SigningKey | None = param(
+        None,
+        doc="MAVLink 2 signing key (companion.link.signing.SigningKey): sign everything sent, "
+        "accept only frames signed with it (see signing_allow_unsigned_reads)",
+    )
+    signing_allow_unsigned_reads: bool = param(
+        True,
+        doc="with a signing key, still answer unsigned read-only traffic (heartbeats, param and "
+        "mission downloads, time sync); commands, setpoints, mode changes, mission uploads and "
+        "param writes are accepted signed only",
+    )
+    signing_timestamp: int = param(
+        0,
+        doc="signing timestamp at t = 0, in 10 us units since 2015-01-01 UTC (python -m sitl "
+        "takes the wall clock); it advances with simulated time",
+        ge=0,
+    )
+
     def __post_init__(self) -> None:
         check_ranges(self)
+        if self.signing_key is not None and not isinstance(self.signing_key, SigningKey):
+            raise SettingsError("signing_key", "must be a companion.link.signing.SigningKey")
         if self.mode is not None and not isinstance(self.mode, Mode):
             try:
                 object.__setattr__(self, "mode", Mode(self.mode))

@@ -23,6 +23,7 @@ import numpy as np
 
 from companion.geodesy import LocalFrame
 from companion.link.codec import mavlink
+from companion.link.signing import READ_ONLY_MESSAGES, TICKS_PER_S, Signing
 from companion.mission_items import (
     MissionItem,
     geo_route_from_local,
@@ -195,6 +196,13 @@ class Simulator:
             max_speed_m_s=v.max_speed_m_s,
         )
         self.mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+        #: MAVLink 2 signing shared by every endpoint (None: no signing)
+        self.signing: Signing | None = None
+        if opts.signing_key is not None:
+            allow = READ_ONLY_MESSAGES.__contains__ if opts.signing_allow_unsigned_reads else None
+            self.signing = Signing(
+                opts.signing_key, timestamp=opts.signing_timestamp, allow_unsigned=allow
+            )
 
         # autopilot state
         self.mode = Mode.INITIALISING
@@ -313,7 +321,9 @@ class Simulator:
                 seed=_sub_seed(self.seed, "link:" + name),
                 clock=lambda: self.t_s,
             )
-        ep = Endpoint(name, transport, self._rates)
+        ep = Endpoint(
+            name, transport, self._rates, signing=self.signing, link_id=len(self.endpoints) % 256
+        )
         self.endpoints[name] = ep
         return ep
 
@@ -329,6 +339,8 @@ class Simulator:
     def step(self) -> None:
         """Advance one physics step: read endpoints, control, integrate, check, publish."""
         t0 = self.t_s
+        if self.signing is not None:
+            self.signing.advance(self.options.signing_timestamp + int(t0 * TICKS_PER_S))
         for ep in list(self.endpoints.values()):
             for msg in ep.receive():
                 self._receive(ep, msg, t0)
@@ -407,6 +419,7 @@ class Simulator:
             "packets_dropped": dropped,
             "bad_frames": sum(ep.codec.bad_frames for ep in self.endpoints.values()),
             "unknown_frames": sum(ep.codec.unknown_frames for ep in self.endpoints.values()),
+            "signing": self._signing_report(),
             "handler_errors": self.handler_errors,
             "setpoints_accepted": self.setpoints_accepted,
             "setpoints_ignored": self.setpoints_ignored,
@@ -423,6 +436,20 @@ class Simulator:
                 "speed_m_s": r(veh.speed_m_s),
             },
         }
+
+    def _signing_report(self) -> dict | None:
+        """Signing counters (:class:`companion.link.signing.Signing` ``stats``); None unsigned."""
+        if self.signing is None:
+            return None
+        keys = (
+            "signed_ok",
+            "unsigned_allowed",
+            "rejected_unsigned",
+            "rejected_bad_signature",
+            "rejected_replay",
+            "rejected_stale",
+        )
+        return {k: int(self.signing.stats[k]) for k in keys}
 
     def report_json(self) -> str:
         """:meth:`report` as JSON text (sorted keys): the same bytes for the same run."""
@@ -469,8 +496,13 @@ class Simulator:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if src == (1, 1):
             return  # our own id: a loop, or an impostor
-        self.routes[src] = ep.name
         kind = msg.get_type()
+        if self.signing is not None and not msg.get_signed():
+            # Unsigned read-only traffic a signing autopilot still answers: handled
+            # here, but neither routed nor forwarded (it could claim any id).
+            self._dispatch(ep, msg, t_s)
+            return
+        self.routes[src] = ep.name
         unknown = kind.startswith("UNKNOWN")
         tsys = None if unknown else getattr(msg, "target_system", None)
         tcomp = None if unknown else getattr(msg, "target_component", None)
@@ -498,14 +530,17 @@ class Simulator:
             for name in fwd:
                 self.endpoints[name].send_raw(raw)
         if local:
-            handler = self._HANDLERS.get(kind)
-            if handler is not None:
-                try:
-                    handler(self, ep, msg, t_s)
-                except (ValueError, TypeError, OverflowError, IndexError, KeyError, struct.error):
-                    # a message whose values no handler expected: dropped, counted (tests
-                    # assert this stays 0 for the inputs they know)
-                    self.handler_errors += 1
+            self._dispatch(ep, msg, t_s)
+
+    def _dispatch(self, ep: Endpoint, msg, t_s: float) -> None:
+        handler = self._HANDLERS.get(msg.get_type())
+        if handler is not None:
+            try:
+                handler(self, ep, msg, t_s)
+            except (ValueError, TypeError, OverflowError, IndexError, KeyError, struct.error):
+                # a message whose values no handler expected: dropped, counted (tests
+                # assert this stays 0 for the inputs they know)
+                self.handler_errors += 1
 
     # -- commands -----------------------------------------------------------------
     def _h_command(self, ep: Endpoint, msg, t_s: float) -> None:

@@ -25,7 +25,13 @@ What it does, as ArduPilot Rover expects of a companion computer:
   speed goes in vx and vy is 0. Yaw rate: ENU (counter-clockwise positive) in
   the companion, NED (clockwise positive) on the wire;
 * arms, switches mode (``MAV_CMD_DO_SET_MODE``) and waits for ``COMMAND_ACK``
-  with retries; sends and joins chunked ``STATUSTEXT``.
+  with retries; sends and joins chunked ``STATUSTEXT``;
+* listens to one autopilot only: the system ``autopilot_system_id`` (or, when
+  0, the first autopilot heard), and from then on that system and component;
+  heartbeats, telemetry and mission replies of any other system are ignored;
+* with a signing key (``signing_key_env`` / ``signing_key_file``) signs every
+  frame it sends (MAVLink 2 signing, :mod:`companion.link.signing`) and drops
+  every frame received that is not signed with the same key, or is replayed.
 """
 
 from __future__ import annotations
@@ -36,9 +42,16 @@ import math
 from typing import Any
 
 from companion.link.codec import Codec, mavlink
+from companion.link.signing import (
+    TICKS_PER_S,
+    Signing,
+    SigningKey,
+    load_key,
+    timestamp_from_unix,
+)
 from companion.link.transport import Transport
 from companion.mission_items import MissionItem
-from companion.settings import param
+from companion.settings import SettingsError, param
 
 __all__ = [
     "LinkParams",
@@ -115,6 +128,13 @@ class LinkParams:
     """MAVLink client settings."""
 
     system_id: int = param(1, doc="system id used until the autopilot's is known", ge=1, le=255)
+    autopilot_system_id: int = param(
+        0,
+        doc="system id of the autopilot to obey; other systems' heartbeats, telemetry and "
+        "missions are ignored (0: the first autopilot heard)",
+        ge=0,
+        le=255,
+    )
     component_id: int = param(
         191, doc="own component id (191 = MAV_COMP_ID_ONBOARD_COMPUTER)", ge=1, le=255
     )
@@ -137,6 +157,21 @@ class LinkParams:
     )
     request_streams: bool = param(True, doc="request telemetry rates with SET_MESSAGE_INTERVAL")
     max_scans: int = param(8, doc="OBSTACLE_DISTANCE scans kept until consumed", ge=1)
+    signing_key_env: str = param(
+        "",
+        doc="MAVLink 2 signing: environment variable holding the key (64 hex digits, or a "
+        "passphrase hashed with SHA-256 as MAVProxy does); sign all sent, accept only signed",
+    )
+    signing_key_file: str = param(
+        "", doc="MAVLink 2 signing: file holding the key (as signing_key_env); one of the two"
+    )
+    signing_link_id: int = param(
+        0, doc="link id written into this companion's signatures", ge=0, le=255
+    )
+
+    def __post_init__(self) -> None:
+        if self.signing_key_env and self.signing_key_file:
+            raise SettingsError("signing_key_env", "give signing_key_env or signing_key_file")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -264,6 +299,9 @@ class _Download:
     attempts: int = 0
 
 
+_FROM_PARAMS = object()
+
+
 class AutopilotLink:
     """MAVLink client for one autopilot over one transport (see the module docstring).
 
@@ -275,12 +313,45 @@ class AutopilotLink:
         :class:`LinkParams`.
     start_s
         Time origin for ``time_boot_ms`` in what this link sends.
+    signing_key
+        The MAVLink 2 signing key; default: the one ``params`` names
+        (``signing_key_env`` / ``signing_key_file``, read here; none if neither
+        is set). None: no signing.
+    signing_unix_s
+        Wall-clock time (Unix, s) at ``start_s``, the origin of the signing
+        timestamps, which then advance with ``now_s``; default: read once here
+        (``time.time()``), as pymavlink's ``setup_signing`` does.
+
+    Raises
+    ------
+    SettingsError
+        The key's environment variable is unset or its file unreadable.
     """
 
-    def __init__(self, transport: Transport, *, params: LinkParams, start_s: float = 0.0):
+    def __init__(
+        self,
+        transport: Transport,
+        *,
+        params: LinkParams,
+        start_s: float = 0.0,
+        signing_key: SigningKey | None | object = _FROM_PARAMS,
+        signing_unix_s: float | None = None,
+    ):
         self.transport = transport
         self.params = params
+        if signing_key is _FROM_PARAMS:
+            signing_key = load_key(env=params.signing_key_env, file=params.signing_key_file)
         self.codec = Codec(params.system_id, params.component_id)
+        self.signing: Signing | None = None
+        self._signing_t0 = 0
+        if signing_key is not None:
+            if signing_unix_s is None:
+                import time  # the one wall-clock read: the origin of the signing timestamps
+
+                signing_unix_s = time.time()
+            self._signing_t0 = timestamp_from_unix(signing_unix_s)
+            self.signing = Signing(signing_key, timestamp=self._signing_t0)
+            self.codec.enable_signing(self.signing, link_id=params.signing_link_id)
         self._start_s = start_s
         # what is known of the autopilot
         self.target_system: int | None = None
@@ -333,6 +404,9 @@ class AutopilotLink:
     # ------------------------------------------------------------------ main loop
     def update(self, now_s: float) -> list[Event]:
         """Read and handle everything that arrived, run timers; return the events."""
+        if self.signing is not None:
+            elapsed_s = max(0.0, now_s - self._start_s)
+            self.signing.advance(self._signing_t0 + int(elapsed_s * TICKS_PER_S))
         for chunk in self.transport.read():
             for msg in self.codec.decode(chunk, end_of_datagram=self.transport.datagram):
                 self._handle(now_s, msg)
@@ -420,11 +494,16 @@ class AutopilotLink:
         ):
             return  # a ground station or another companion
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        wanted = self.params.autopilot_system_id
+        if wanted and sysid != wanted:
+            self.counters["ignored_other_autopilot"] += 1
+            return  # not the autopilot this companion obeys
         if self.target_system is None:
             self.target_system, self.target_component = sysid, compid
             # A companion takes the system id of its autopilot.
             self.codec.mav.srcSystem = sysid
         elif (sysid, compid) != (self.target_system, self.target_component):
+            self.counters["ignored_other_autopilot"] += 1
             return
         if self._lost:
             self._lost = False

@@ -23,8 +23,12 @@ os.environ.setdefault("MAVLINK20", "1")
 os.environ.setdefault("MAVLINK_DIALECT", "ardupilotmega")
 
 import struct  # noqa: E402
+from typing import TYPE_CHECKING  # noqa: E402
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+
+if TYPE_CHECKING:
+    from companion.link.signing import Signing
 
 __all__ = ["mavlink", "Codec", "MAVLinkMessage"]
 
@@ -115,6 +119,15 @@ class Codec:
         Return messages of ids this dialect does not know (``UNKNOWN_<id>``,
         raw bytes in ``get_msgbuf()``) instead of dropping them; a router
         forwards them.
+    signing
+        MAVLink 2 signing (:class:`companion.link.signing.Signing`, may be
+        shared by several codecs): every frame sent is signed, and a frame
+        received is returned only if :meth:`Signing.accept` accepts it
+        (``msg.get_signed()`` is then True for a frame whose signature was
+        good). None: nothing signed, nothing checked (signed frames from a
+        peer are read all the same).
+    link_id
+        The link id written into this endpoint's signatures (0-255).
 
     Attributes
     ----------
@@ -124,15 +137,44 @@ class Codec:
         Frames dropped for a bad CRC or a malformed body.
     unknown_frames : int
         Frames of message ids this dialect does not know.
+    rejected_frames : int
+        Well-formed frames refused by signing (unsigned, forged or replayed).
     """
 
-    def __init__(self, system_id: int, component_id: int, keep_unknown: bool = False):
+    def __init__(
+        self,
+        system_id: int,
+        component_id: int,
+        keep_unknown: bool = False,
+        *,
+        signing: Signing | None = None,
+        link_id: int = 0,
+    ):
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
+        # Frames are parsed by a second, key-less MAVLink object: the signature
+        # and timestamp checks are Signing's, not pymavlink's.
+        self._parser = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._parser.robust_parsing = True
         self.keep_unknown = keep_unknown
         self.bad_frames = 0
         self.unknown_frames = 0
+        self.rejected_frames = 0
         self._buf = bytearray()
+        self.signing: Signing | None = None
+        if signing is not None:
+            self.enable_signing(signing, link_id=link_id)
+
+    def enable_signing(self, signing: Signing, *, link_id: int = 0) -> None:
+        """Sign everything sent from now on and check everything received."""
+        if not 0 <= int(link_id) <= 255:
+            raise ValueError(f"link_id must be 0-255, got {link_id}")
+        self.signing = signing
+        s = self.mav.signing
+        s.secret_key = signing.key.secret
+        s.link_id = int(link_id)
+        s.sign_outgoing = True
+        s.timestamp = signing.timestamp
 
     @property
     def system_id(self) -> int:
@@ -143,8 +185,14 @@ class Codec:
         return self.mav.srcComponent
 
     def encode(self, msg: MAVLinkMessage) -> bytes:
-        """Pack ``msg`` with this endpoint's ids and next sequence number."""
-        buf = msg.pack(self.mav)
+        """Pack ``msg`` with this endpoint's ids and next sequence number (signed if set up)."""
+        sig = self.signing
+        if sig is not None:
+            self.mav.signing.timestamp = sig.timestamp
+            buf = msg.pack(self.mav)
+            sig.timestamp = self.mav.signing.timestamp  # pymavlink adds one per frame
+        else:
+            buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         self.mav.total_packets_sent += 1
         self.mav.total_bytes_sent += len(buf)
@@ -197,8 +245,9 @@ class Codec:
                 continue
             if n - pos < length:
                 break
+            frame = buf[pos : pos + length]
             try:
-                msg = self.mav.decode(bytearray(buf[pos : pos + length]))
+                msg = self._parser.decode(bytearray(frame))
             except Exception:  # noqa: BLE001 - any malformed frame: resync on next byte
                 self.bad_frames += 1
                 pos += 1
@@ -215,11 +264,12 @@ class Codec:
                     continue
                 pos = end
                 self.unknown_frames += 1
-                if self.keep_unknown:
+                if self.keep_unknown and self._accept(frame, msg):
                     out.append(msg)
                 continue
             pos += length
-            out.append(msg)
+            if self._accept(frame, msg):
+                out.append(msg)
         del buf[:pos]
         if end_of_datagram and buf:
             # A truncated frame: look for frames inside it, then drop what is left.
@@ -231,3 +281,14 @@ class Codec:
             self.bad_frames += 1
             buf.clear()
         return out
+
+    def _accept(self, frame: bytes | bytearray, msg: MAVLinkMessage) -> bool:
+        sig = self.signing
+        if sig is None:
+            return True
+        verdict = sig.accept(frame, msg.get_msgId())
+        if verdict is None:
+            self.rejected_frames += 1
+            return False
+        msg._signed = verdict == "signed"  # a good signature, not merely allowed unsigned
+        return True
