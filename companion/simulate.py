@@ -26,6 +26,7 @@ import numpy as np
 
 from companion.app import Companion
 from companion.config import Config
+from companion.link.signing import load_key
 from companion.link.transport import pipe
 from companion.plan.types import Pose, Trajectory
 from companion.scenario import Scenario
@@ -125,9 +126,13 @@ def run_simulation(
         one, else :func:`companion.avoid.choose_velocity` on the same inputs).
     """
     config = config.with_vehicle(scenario.vehicle)
+    # a config that signs ([link] signing_key_env / _file): the simulator gets the same key
+    key = load_key(env=config.link.signing_key_env, file=config.link.signing_key_file)
     sim = Simulator(
         scenario=scenario,
-        options=SimOptions(physics_dt_s=physics_dt_s, preload_mission=True, seed=seed),
+        options=SimOptions(
+            physics_dt_s=physics_dt_s, preload_mission=True, seed=seed, signing_key=key
+        ),
     )
     mine, theirs = pipe("companion")
     sim.add_endpoint("companion", theirs, loss=loss)
