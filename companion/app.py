@@ -29,6 +29,13 @@ filter and the obstacle map go back to their checkpoint from before it, a
 mission that failed to load is tried again on the next step (stopped meanwhile).
 The next step without a fault drives again.
 
+The corridor fence: after each new mission the route's corridor, grown by
+``fence.margin_m``, goes to the autopilot as an inclusion polygon fence
+(:mod:`companion.fence`; ``[fence] upload = false`` turns it off); the result
+goes out as ``STATUSTEXT`` and to the log. ``fence_enable`` also sets the
+autopilot's fence parameters once connected (:data:`companion.fence.ENABLE_PARAMS`);
+without it no parameter is ever written.
+
 ``companion run`` calls it from a wall-clock loop on a real link;
 ``companion simulate`` from the lockstep harness with the simulator's clock.
 """
@@ -47,6 +54,7 @@ from companion.estimate.obstacles import ObstacleMap
 from companion.estimate.pose import PoseEstimate, PoseFilter
 from companion.estimate.scan import ObstacleDistanceScan, scan_to_points
 from companion.estimate.seen import SeenSpace
+from companion.fence import ENABLE_PARAMS, corridor_fence_polygon, fence_items
 from companion.geodesy import LocalFrame, yaw_ned_to_enu
 from companion.link.client import (
     AutopilotFound,
@@ -54,7 +62,10 @@ from companion.link.client import (
     AutopilotLost,
     MissionDownloaded,
     MissionDownloadFailed,
+    MissionUploaded,
     ModeChanged,
+    ParamRequest,
+    ParamSetDone,
     RoverMode,
     ScanReceived,
 )
@@ -96,6 +107,10 @@ class Companion:
         only); default: the velocity-obstacle manoeuvre (:mod:`companion.avoid`).
     start_s
         Time origin of the link's ``time_boot_ms``.
+    fence_enable
+        Set the autopilot's fence parameters (``FENCE_ENABLE``, ``FENCE_TYPE``,
+        ``FENCE_ACTION``, ``AVOID_ENABLE``) once connected; without it the
+        companion never sends ``PARAM_SET``.
     """
 
     def __init__(
@@ -107,8 +122,10 @@ class Companion:
         engage: bool = False,
         moving_backends: tuple[Backend, ...] = (),
         start_s: float = 0.0,
+        fence_enable: bool = False,
     ):
         self.config = config
+        self.fence_enable = fence_enable
         self.avoidance = AvoidanceMode(avoidance)
         self.engage = engage
         self.link = AutopilotLink(transport, params=config.link, start_s=start_s)
@@ -154,6 +171,13 @@ class Companion:
         self._fault_logged: dict[tuple, list] = {}  # error -> [last logged s, repeats since]
         self._pending_mission = None  # a downloaded mission not loaded yet (its load raised)
         self._last_obstacles: tuple = ()
+        #: the last fence polygon uploaded or being uploaded, (V, 2) ENU m (None: none)
+        self.fence_vertices_m: np.ndarray | None = None
+        #: "none", "uploading", "accepted" or "failed: <reason>"
+        self.fence_status = "none"
+        #: parameters the autopilot echoed after --fence-enable: name -> value
+        self.params_set: dict[str, float] = {}
+        self._params_asked = False
 
     # ------------------------------------------------------------------ state
     @property
@@ -277,6 +301,15 @@ class Companion:
     def _on_event(self, now_s: float, event) -> None:
         if isinstance(event, AutopilotFound):
             log.info("t=%.2f autopilot %d/%d found", now_s, event.system_id, event.component_id)
+            if self.fence_enable and not self._params_asked:
+                self._params_asked = True
+                self.link.set_params(
+                    [ParamRequest(name, value) for name, value, _ in ENABLE_PARAMS]
+                )
+        elif isinstance(event, MissionUploaded):
+            self._on_fence_uploaded(now_s, event)
+        elif isinstance(event, ParamSetDone):
+            self._on_param_set(now_s, event)
         elif isinstance(event, AutopilotLost):
             log.warning("t=%.2f autopilot silent for %.1f s", now_s, event.silent_s)
         elif isinstance(event, ModeChanged):
@@ -329,6 +362,65 @@ class Companion:
             len(waypoints),
             ", ".join(f"{w:g}" for w in widths),
         )
+        if self.config.fence.upload:
+            self._guarded("fence", now_s, self._upload_fence, now_s, route)
+
+    # ------------------------------------------------------------------ fence
+    def _upload_fence(self, now_s: float, route: MissionRoute) -> None:
+        """The route's corridor, grown by the margin, to the autopilot as its fence."""
+        p = self.config.fence
+        est = self.filter.estimate
+        here = (est.x_m, est.y_m) if est.initialized else None
+        poly = corridor_fence_polygon(
+            route.waypoints_m,
+            route.widths_m,
+            margin_m=p.margin_m,
+            max_vertices=p.max_vertices,
+            lead_in_from_m=here,
+            lead_in_half_width_m=0.5 * self.config.vehicle.width_m,
+        )
+        self.fence_vertices_m = poly
+        self.fence_status = "uploading"
+        self.link.upload_mission(fence_items(self.frame, poly), mavlink.MAV_MISSION_TYPE_FENCE)
+        log.info(
+            "t=%.2f fence: uploading the corridor + %g m as an inclusion polygon, %d vertices",
+            now_s, p.margin_m, len(poly),
+        )  # fmt: skip
+
+    def _on_fence_uploaded(self, now_s: float, event: MissionUploaded) -> None:
+        if event.mission_type != mavlink.MAV_MISSION_TYPE_FENCE:
+            return
+        if event.accepted:
+            self.fence_status = "accepted"
+            self._say(
+                now_s,
+                f"companion: fence uploaded, {event.count} vertices, corridor + "
+                f"{self.config.fence.margin_m:g} m",
+                mavlink.MAV_SEVERITY_NOTICE,
+            )
+        else:
+            self.fence_status = f"failed: {event.reason}"
+            self._say(
+                now_s,
+                f"companion: fence upload failed: {event.reason}",
+                mavlink.MAV_SEVERITY_WARNING,
+            )
+
+    def _on_param_set(self, now_s: float, event: ParamSetDone) -> None:
+        if event.accepted:
+            self.params_set[event.name] = event.value
+            was = "" if event.previous is None else f" (was {event.previous:g})"
+            self._say(
+                now_s,
+                f"companion: set {event.name}={event.value:g}{was}",
+                mavlink.MAV_SEVERITY_NOTICE,
+            )
+        else:
+            self._say(
+                now_s,
+                f"companion: could not set {event.name}: {event.reason}",
+                mavlink.MAV_SEVERITY_WARNING,
+            )
 
     def _set_route(self, route: MissionRoute | None) -> None:
         self.route = route

@@ -27,6 +27,9 @@ Absent tables take their defaults. Example::
     [avoid]                   # companion.avoid.params.VOParams (velocity obstacles)
     [avoid_switching]         # companion.avoid.backend.VOBackendParams (when it drives)
     [progress]                # companion.control.progress.ProgressParams
+    [fence]                   # companion.fence.FenceParams (the corridor fence upload)
+    upload = true
+    margin_m = 3
 
 Tables absent from the file take their defaults. Vehicle limits that several
 parts need (yaw-rate and radial-acceleration limits of pure pursuit, lags of
@@ -46,6 +49,7 @@ from companion.control.pure_pursuit import PurePursuitParams
 from companion.estimate.obstacles import ObstacleMapParams
 from companion.estimate.pose import PoseFilterParams
 from companion.estimate.seen import SeenSpaceParams
+from companion.fence import FenceParams
 from companion.link.client import LinkParams
 from companion.plan.params import PlannerParams
 from companion.scenario import VehicleSpec
@@ -105,6 +109,7 @@ class Config:
     avoid_switching: VOBackendParams = dataclasses.field(default_factory=VOBackendParams)
     link: LinkParams = dataclasses.field(default_factory=LinkParams)
     loop: LoopParams = dataclasses.field(default_factory=LoopParams)
+    fence: FenceParams = dataclasses.field(default_factory=FenceParams)
 
     @property
     def pursuit(self) -> PurePursuitParams:

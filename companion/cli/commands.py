@@ -5,7 +5,9 @@
     style: ``udpin:0.0.0.0:14551``, ``udpout:HOST:PORT``, ``tcp:HOST:PORT``,
     ``/dev/ttyUSB0,921600``), downloads the mission, and drives it while the
     autopilot is armed and in GUIDED. ``--engage`` arms and switches to GUIDED
-    by itself once a mission and a trustworthy position are there. Ctrl-C or
+    by itself once a mission and a trustworthy position are there. The mission's
+    corridor goes to the autopilot as its fence; ``--fence-enable`` also turns
+    the autopilot's fence on (and says which parameters it set). Ctrl-C or
     SIGTERM: a zero setpoint, a STATUSTEXT, and a clean exit.
 ``companion simulate SCENARIO``
     The same companion against the built-in simulator, in lockstep (much
@@ -80,6 +82,14 @@ def _add_run_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="arm and switch to GUIDED once a mission and a position are there",
     )
+    p.add_argument(
+        "--fence-enable",
+        action="store_true",
+        help="also set the autopilot's fence parameters once connected: FENCE_ENABLE=1, "
+        "FENCE_TYPE=4 (polygons), FENCE_ACTION=2 (Hold), AVOID_ENABLE bit 0 (UseFence); "
+        "without it no parameter is ever changed (the corridor fence is uploaded either "
+        "way unless [fence] upload = false)",
+    )
     p.add_argument("--duration-s", type=float, metavar="T", help="stop after T seconds")
     p.add_argument("--log-file", metavar="FILE", help="also log to this file")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -98,7 +108,12 @@ def run_run(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     start = time.monotonic()
     app = Companion(
-        transport, config=config, avoidance=args.avoidance, engage=args.engage, start_s=start
+        transport,
+        config=config,
+        avoidance=args.avoidance,
+        engage=args.engage,
+        start_s=start,
+        fence_enable=args.fence_enable,
     )
     stop = {"why": None}
 

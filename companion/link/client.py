@@ -25,7 +25,11 @@ What it does, as ArduPilot Rover expects of a companion computer:
   speed goes in vx and vy is 0. Yaw rate: ENU (counter-clockwise positive) in
   the companion, NED (clockwise positive) on the wire;
 * arms, switches mode (``MAV_CMD_DO_SET_MODE``) and waits for ``COMMAND_ACK``
-  with retries; sends and joins chunked ``STATUSTEXT``.
+  with retries; sends and joins chunked ``STATUSTEXT``;
+* uploads items of another mission type (the corridor fence) with the mission
+  upload protocol and sets parameters with ``PARAM_SET`` (both only when asked;
+  :mod:`companion.link.upload`), reported as :class:`MissionUploaded` and
+  :class:`ParamSetDone`.
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ from typing import Any
 
 from companion.link.codec import Codec, mavlink
 from companion.link.transport import Transport
+from companion.link.upload import MissionUpload, ParamRequest, ParamSetter
 from companion.mission_items import MissionItem
 from companion.settings import param
 
@@ -58,6 +63,9 @@ __all__ = [
     "ScanReceived",
     "StatusTextReceived",
     "CommandAcked",
+    "MissionUploaded",
+    "ParamSetDone",
+    "ParamRequest",
     "SETPOINT_TYPE_MASK",
 ]
 
@@ -246,6 +254,28 @@ class CommandAcked(Event):
     accepted: bool
 
 
+@dataclasses.dataclass(frozen=True)
+class MissionUploaded(Event):
+    """An upload (:meth:`AutopilotLink.upload_mission`) finished: accepted, or why not."""
+
+    mission_type: int
+    count: int
+    accepted: bool
+    reason: str
+    resends: int
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamSetDone(Event):
+    """A parameter set (:meth:`AutopilotLink.set_params`): the value the autopilot echoed."""
+
+    name: str
+    value: float
+    accepted: bool
+    reason: str
+    previous: float | None
+
+
 @dataclasses.dataclass
 class _PendingCommand:
     command: int
@@ -312,6 +342,10 @@ class AutopilotLink:
         self._clock_offset_s: float | None = None
         self._offset_updated_s = 0.0
         self._last_boot_s: float | None = None
+        self._upload: MissionUpload | None = None
+        self._upload_wanted: tuple[list[MissionItem], int] | None = None
+        self._params: ParamSetter | None = None
+        self._params_wanted: list[ParamRequest] = []
 
     # ------------------------------------------------------------------ queries
     @property
@@ -384,6 +418,7 @@ class AutopilotLink:
             self._download = _Download(started_s=now_s)
         if self._download is not None:
             self._mission_timer(now_s, self._download)
+        self._upload_timer(now_s)
 
     # ------------------------------------------------------------------ handlers
     def _from_autopilot(self, msg: Any) -> bool:
@@ -631,6 +666,88 @@ class AutopilotLink:
         self.mission = Mission(tuple(d.items), mission_id, now_s)
         self._download = None
         self._events.append(MissionDownloaded(now_s, self.mission))
+
+    # ------------------------------------------------------------------ upload, parameters
+    @property
+    def uploading(self) -> bool:
+        return self._upload is not None or self._upload_wanted is not None
+
+    def upload_mission(self, items: list[MissionItem], mission_type: int) -> None:
+        """Upload ``items`` as ``mission_type`` (started once connected; a newer call
+        replaces an upload in progress). Reported as :class:`MissionUploaded`."""
+        self._upload_wanted = (list(items), int(mission_type))
+        self._upload = None
+
+    def set_params(self, requests: list[ParamRequest]) -> None:
+        """Set parameters (once connected), one :class:`ParamSetDone` each."""
+        self._params_wanted.extend(requests)
+
+    def _upload_timer(self, now_s: float) -> None:
+        if not self.connected:
+            return
+        target = (self.target_system, self.target_component)
+        p = self.params
+        if self._upload_wanted is not None:
+            items, mtype = self._upload_wanted
+            self._upload_wanted = None
+            self._upload = MissionUpload(
+                self._send, self.codec.mav, target, items, mtype,
+                timeout_s=p.mission_timeout_s, retries=p.mission_retries,
+            )  # fmt: skip
+        up = self._upload
+        if up is not None:
+            up.timer(now_s)
+            self._finish_upload(now_s)
+        if self._params_wanted:
+            if self._params is None:
+                self._params = ParamSetter(
+                    self._send, self.codec.mav, target,
+                    timeout_s=p.command_timeout_s, retries=p.command_retries,
+                )  # fmt: skip
+            for req in self._params_wanted:
+                self._params.add(req)
+            self._params_wanted = []
+        if self._params is not None:
+            self._params.timer(now_s)
+            self._param_results(now_s)
+
+    def _finish_upload(self, now_s: float) -> None:
+        up = self._upload
+        if up is None or up.outcome is None:
+            return
+        self._upload = None
+        ok, reason = up.outcome
+        self.counters["uploads_accepted" if ok else "upload_failures"] += 1
+        self._events.append(
+            MissionUploaded(now_s, up.mission_type, up.count, ok, reason, up.resends)
+        )
+
+    def _param_results(self, now_s: float) -> None:
+        ps = self._params
+        for name, value, ok, reason, prev in ps.results:
+            self._events.append(ParamSetDone(now_s, name, value, ok, reason, prev))
+        ps.results.clear()
+
+    def _on_mission_request_int(self, now_s: float, msg: Any) -> None:
+        if self._upload is not None and self._addressed_to_us(msg):
+            self._upload.on_request(now_s, int(msg.seq), int(getattr(msg, "mission_type", 0)))
+
+    _on_mission_request = _on_mission_request_int  # ArduPilot asks with MISSION_REQUEST
+
+    def _on_mission_ack(self, now_s: float, msg: Any) -> None:
+        if self._upload is not None and self._addressed_to_us(msg):
+            self._upload.on_ack(now_s, int(msg.type), int(getattr(msg, "mission_type", 0)))
+            self._finish_upload(now_s)
+
+    def _on_param_value(self, now_s: float, msg: Any) -> None:
+        if self._params is None:
+            return
+        raw = msg.param_id
+        name = (raw.decode("ascii", "replace") if isinstance(raw, bytes) else str(raw)).split(
+            "\x00", 1
+        )[0]
+        self._params.on_param_value(now_s, name, float(msg.param_value))
+        self._param_results(now_s)
 
     # ------------------------------------------------------------------ commands
     def _request_streams(self, now_s: float) -> None:
