@@ -99,7 +99,9 @@ class SimOptions:
         lt=1.5,
     )
     mission_capacity: int = param(700, doc="mission items the storage holds (home included)", ge=2)
-    fence_capacity: int = param(100, doc="fence items the storage holds", ge=1)
+    fence_capacity: int = param(
+        84, doc="fence items the storage holds (ArduPilot on a Pixhawk: 84)", ge=1
+    )
     rally_capacity: int = param(10, doc="rally points the storage holds", ge=1)
     mission_resend_s: float = param(
         1.0, doc="upload: re-request an item not received after this long", unit="s", gt=0

@@ -7,7 +7,12 @@ unknown value leaves it unchanged and says so in a STATUSTEXT). Values travel
 as floats, as ArduPilot sends them.
 
 ``WP_SPEED`` (m/s) is the AUTO cruise speed and the cap on GUIDED speed
-setpoints; ``WP_RADIUS`` (m) the AUTO waypoint acceptance radius. The others
+setpoints; ``WP_RADIUS`` (m) the AUTO waypoint acceptance radius;
+``FENCE_ENABLE``, ``FENCE_TYPE``, ``FENCE_ACTION`` and ``FENCE_RADIUS`` drive the
+geofence (see :class:`sitl.simulator.Simulator`), with ArduPilot Rover's defaults
+(``FENCE_TYPE`` 6: circle around home + polygons; ``FENCE_ACTION`` 1: RTL or
+Hold). ``FENCE_MARGIN`` and ``AVOID_ENABLE`` are stored only (ArduPilot does not
+breach on the margin; Rover's own fence avoidance is not simulated). The others
 are informative.
 """
 
@@ -52,6 +57,11 @@ class ParameterTable:
             Parameter("WP_RADIUS", wp_radius_m, REAL32, 0.1, 100.0, "waypoint radius, m"),
             Parameter("GUID_TIMEOUT", 3.0, REAL32, 3.0, 3.0, "guided timeout, s", True),
             Parameter("FENCE_ENABLE", 0, INT8, 0, 1, "geofence enable"),
+            Parameter("FENCE_TYPE", 6, INT8, 0, 15, "bitmask: 2 circle on home, 4 polygons"),
+            Parameter("FENCE_ACTION", 1, INT8, 0, 6, "breach: 0 report, 1 RTL or Hold, 2 Hold"),
+            Parameter("FENCE_MARGIN", 2.0, REAL32, 0.0, 100.0, "fence margin, m (not a breach)"),
+            Parameter("FENCE_RADIUS", 300.0, REAL32, 30.0, 10000.0, "circle fence radius, m"),
+            Parameter("AVOID_ENABLE", 3, INT8, 0, 7, "bitmask: 1 fence, 2 proximity, 4 beacon"),
             Parameter("MIS_RESTART", 0, INT8, 0, 1, "0 = resume mission", read_only=True),
             Parameter("GPS_TYPE", 1, INT8, 0, 30, "GPS type", read_only=True),
             Parameter("BATT_MONITOR", 0, INT8, 0, 30, "battery monitor", read_only=True),

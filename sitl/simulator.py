@@ -7,6 +7,19 @@ wall-clock pacing lives in :mod:`sitl.runner`.
 The autopilot's own controllers (AUTO, GUIDED heading hold, position targets)
 act on the true state, as an ideal EKF would; only what is published carries
 noise.
+
+Geofence (:mod:`sitl.fence`), as Rover's ``fence_check``: with ``FENCE_ENABLE``
+1 the vehicle's position is checked at 10 Hz against the enabled fences
+(``FENCE_TYPE``: the circle of ``FENCE_RADIUS`` around home, the uploaded
+polygons and circles). A new breach while armed: ``STATUSTEXT`` "Polygon
+fence breached" (NOTICE; the text Copter and Plane send, Rover sends only the
+``FENCE_STATUS`` below), ``FENCE_STATUS``, and ``FENCE_ACTION``: 0 report only,
+1 RTL (else HOLD), 2 HOLD, 3 RTL (no SmartRTL here, else HOLD), 4 and 6 HOLD
+(no SmartRTL or Loiter here), 5 disarm. Arming with the fence enabled is
+refused while breached ("PreArm: Vehicle breaching Polygon fence") or with no
+enabled fence present ("PreArm: Fences enabled, but none selected"). The
+report counts the breaches (``fence_breaches``, ``fence_breach_t_s`` of the
+first, ``fence_breach_xy_m`` where it was).
 """
 
 from __future__ import annotations
@@ -31,6 +44,7 @@ from companion.mission_items import (
 from companion.scenario import Scenario
 
 from . import guided as G
+from .fence import GeoFence, fence_names
 from .link import MESSAGE_IDS, STREAM_GROUPS, Endpoint, ImpairedTransport
 from .missions import FENCE, MISSION, RALLY, MissionProtocol, MissionStore, store_item
 from .missions import item_from_message as _wire_from_msg
@@ -224,6 +238,14 @@ class Simulator:
         self._jumps_done: dict[int, int] = {}  # DO_JUMP seq -> times taken
         self._turn_cache: tuple[object, float] = (None, 0.0)
 
+        # geofence
+        self.fence_breaches = 0
+        self.fence_breach_t_s: float | None = None
+        self.fence_breach_xy_m: tuple[float, float] | None = None
+        self._fence_breached = 0  # bitmask of the fences breached now
+        self._fence: tuple[int, GeoFence] | None = None  # (plan_id, areas)
+        self._fence_period_steps = max(1, round(0.1 / self.dt_s))  # Rover checks at 10 Hz
+
         self.stores = {
             MISSION: MissionStore(MISSION, opts.mission_capacity, self._home_item),
             FENCE: MissionStore(FENCE, opts.fence_capacity, self._home_item),
@@ -344,6 +366,8 @@ class Simulator:
             t1, self.dt_s, veh.x_m, veh.y_m, veh.heading_rad, veh.speed_m_s, a_t, a_r, centres
         )
         self._record_trace(centres)
+        if self._n % self._fence_period_steps == 0:
+            self._fence_check(t1)
         for prot in self.protocols.values():
             prot.update(t1)
         self._publish(t1, centres)
@@ -411,6 +435,11 @@ class Simulator:
             "setpoints_accepted": self.setpoints_accepted,
             "setpoints_ignored": self.setpoints_ignored,
             "guided_timeouts": self.guided_timeouts,
+            "fence_breaches": self.fence_breaches,
+            "fence_breach_t_s": r(self.fence_breach_t_s),
+            "fence_breach_xy_m": (
+                None if self.fence_breach_xy_m is None else [r(v) for v in self.fence_breach_xy_m]
+            ),
             "mission_id": self.stores[MISSION].plan_id,
             "mission_items_reached": list(self.items_reached),
             "mission_complete": self.mission_complete,
@@ -851,12 +880,73 @@ class Simulator:
         "FILE_TRANSFER_PROTOCOL": _h_ftp,
     }
 
+    # ------------------------------------------------------------------ geofence
+    def geofence(self) -> GeoFence:
+        """The stored fence areas (rebuilt when the fence upload changes)."""
+        store = self.stores[FENCE]
+        if self._fence is None or self._fence[0] != store.plan_id:
+            self._fence = (store.plan_id, GeoFence(store.all_items(), self.frame))
+        return self._fence[1]
+
+    def _fence_breaches_now(self) -> int:
+        p = self.params
+        return self.geofence().breached(
+            self.vehicle.x_m,
+            self.vehicle.y_m,
+            fence_type=int(p["FENCE_TYPE"]),
+            home_m=self.home_enu_m,
+            radius_m=float(p["FENCE_RADIUS"]),
+        )
+
+    def _fence_check(self, t_s: float) -> None:
+        """Rover's fence_check: a new breach while armed takes FENCE_ACTION."""
+        if int(self.params["FENCE_ENABLE"]) != 1 or not self.ready:
+            self._fence_breached = 0
+            return
+        now = self._fence_breaches_now()
+        new = now & ~self._fence_breached
+        self._fence_breached = now
+        if not new or not self.armed:
+            return
+        self.fence_breaches += 1
+        if self.fence_breach_t_s is None:
+            self.fence_breach_t_s = t_s
+            self.fence_breach_xy_m = (self.vehicle.x_m, self.vehicle.y_m)
+        self.statustext(f"{fence_names(new)} breached", M.MAV_SEVERITY_NOTICE)
+        self._broadcast(
+            self.mav.fence_status_encode(
+                1, min(self.fence_breaches, 65535), M.FENCE_BREACH_BOUNDARY, self._ms(t_s)
+            )
+        )
+        action = int(self.params["FENCE_ACTION"])
+        if action == 0:
+            return
+        if action == 5:
+            self.disarm()
+            return
+        if action in (1, 3) and self.set_mode(Mode.RTL):
+            return
+        self.set_mode(Mode.HOLD)
+
     # ------------------------------------------------------------------ modes
     def arm(self) -> bool:
-        """Arm (refused until the estimate is ready)."""
+        """Arm (refused until the estimate is ready, and by the fence pre-arm checks)."""
         if not self.ready or self.mode is Mode.INITIALISING:
             self.statustext("PreArm: EKF not ready", M.MAV_SEVERITY_CRITICAL)
             return False
+        if int(self.params["FENCE_ENABLE"]) == 1:
+            fence_type = int(self.params["FENCE_TYPE"])
+            if not self.geofence().present(fence_type):
+                self.statustext(
+                    "PreArm: Fences enabled, but none selected", M.MAV_SEVERITY_CRITICAL
+                )
+                return False
+            breached = self._fence_breaches_now()
+            if breached:
+                self.statustext(
+                    f"PreArm: Vehicle breaching {fence_names(breached)}", M.MAV_SEVERITY_CRITICAL
+                )
+                return False
         self.armed = True
         return True
 
@@ -1216,10 +1306,16 @@ class Simulator:
         )
         if self.ready:
             health |= M.MAV_SYS_STATUS_PREARM_CHECK
-        health |= M.MAV_SYS_STATUS_GEOFENCE  # no fence breached (ground stations read this bit)
         present = _SENSORS | M.MAV_SYS_STATUS_PREARM_CHECK
+        enabled = present
+        if self.geofence().present(int(self.params["FENCE_TYPE"])):
+            present |= M.MAV_SYS_STATUS_GEOFENCE
+            if int(self.params["FENCE_ENABLE"]) == 1 and int(self.params["FENCE_ACTION"]) != 0:
+                enabled |= M.MAV_SYS_STATUS_GEOFENCE
+        if not self._fence_breached:
+            health |= M.MAV_SYS_STATUS_GEOFENCE  # no fence breached (ground stations read this bit)
         return self.mav.sys_status_encode(
-            present, present, health, 100, 12600, -1, -1, 0, 0, 0, 0, 0, 0, 0, 0, 0
+            present, enabled, health, 100, 12600, -1, -1, 0, 0, 0, 0, 0, 0, 0, 0, 0
         )
 
     def _b_mission_current(self, t_s):

@@ -156,6 +156,7 @@ class LockstepRig:
         engage: bool = True,
         physics_dt_s: float = 0.01,
         sim_options: dict | None = None,
+        companion_options: dict | None = None,
     ):
         self.scenario = scenario
         self.config = (config or Config()).with_vehicle(scenario.vehicle)
@@ -168,7 +169,9 @@ class LockstepRig:
         mine, theirs = pipe("companion")
         self.tap = TapTransport(theirs, clock=lambda: self.sim.t_s)
         self.sim.add_endpoint("companion", self.tap)
-        self.app = Companion(mine, config=self.config, engage=engage, start_s=0.0)
+        self.app = Companion(
+            mine, config=self.config, engage=engage, start_s=0.0, **(companion_options or {})
+        )
         gcs_mine, gcs_theirs = pipe("gcs")
         self.sim.add_endpoint("gcs", gcs_theirs)
         self.gcs = Peer(gcs_mine)  # system 255, component 190; polled each step
