@@ -33,8 +33,8 @@ The corridor fence: after each new mission the route's corridor, grown by
 ``fence.margin_m``, goes to the autopilot as an inclusion polygon fence
 (:mod:`companion.fence`; ``[fence] upload = false`` turns it off); the result
 goes out as ``STATUSTEXT`` and to the log. ``fence_enable`` also sets the
-autopilot's fence parameters once connected (:data:`companion.fence.ENABLE_PARAMS`);
-without it no parameter is ever written.
+autopilot's fence parameters (:data:`companion.fence.ENABLE_PARAMS`) once the
+first fence is accepted; without it no parameter is ever written.
 
 ``companion run`` calls it from a wall-clock loop on a real link;
 ``companion simulate`` from the lockstep harness with the simulator's clock.
@@ -109,7 +109,8 @@ class Companion:
         Time origin of the link's ``time_boot_ms``.
     fence_enable
         Set the autopilot's fence parameters (``FENCE_ENABLE``, ``FENCE_TYPE``,
-        ``FENCE_ACTION``, ``AVOID_ENABLE``) once connected; without it the
+        ``FENCE_ACTION``, ``AVOID_ENABLE``) once the first corridor fence is
+        accepted (at connect when ``[fence] upload = false``); without it the
         companion never sends ``PARAM_SET``.
     """
 
@@ -301,11 +302,8 @@ class Companion:
     def _on_event(self, now_s: float, event) -> None:
         if isinstance(event, AutopilotFound):
             log.info("t=%.2f autopilot %d/%d found", now_s, event.system_id, event.component_id)
-            if self.fence_enable and not self._params_asked:
-                self._params_asked = True
-                self.link.set_params(
-                    [ParamRequest(name, value) for name, value, _ in ENABLE_PARAMS]
-                )
+            if not self.config.fence.upload:
+                self._enable_fence(now_s)  # the autopilot's own fence, if it has one
         elif isinstance(event, MissionUploaded):
             self._on_fence_uploaded(now_s, event)
         elif isinstance(event, ParamSetDone):
@@ -387,11 +385,21 @@ class Companion:
             now_s, p.margin_m, len(poly),
         )  # fmt: skip
 
+    def _enable_fence(self, now_s: float) -> None:
+        """``--fence-enable``: set the fence parameters, once."""
+        if not self.fence_enable or self._params_asked:
+            return
+        self._params_asked = True
+        self.link.set_params([ParamRequest(name, value) for name, value, _ in ENABLE_PARAMS])
+
     def _on_fence_uploaded(self, now_s: float, event: MissionUploaded) -> None:
         if event.mission_type != mavlink.MAV_MISSION_TYPE_FENCE:
             return
         if event.accepted:
             self.fence_status = "accepted"
+            # enabled only with our fence on board (an empty or stale one would refuse
+            # arming or breach at once)
+            self._enable_fence(now_s)
             self._say(
                 now_s,
                 f"companion: fence uploaded, {event.count} vertices, corridor + "
@@ -400,9 +408,10 @@ class Companion:
             )
         else:
             self.fence_status = f"failed: {event.reason}"
+            off = "; fence not enabled" if self.fence_enable and not self._params_asked else ""
             self._say(
                 now_s,
-                f"companion: fence upload failed: {event.reason}",
+                f"companion: fence upload failed: {event.reason}{off}",
                 mavlink.MAV_SEVERITY_WARNING,
             )
 
