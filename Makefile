@@ -33,6 +33,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/moving.py
 	$(BIN)/python bench/avoid_decision.py
 	$(BIN)/python bench/sweep.py
+	$(BIN)/python bench/fence.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info out

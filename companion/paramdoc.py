@@ -25,6 +25,7 @@ def _tables() -> list[tuple[str, str, type]]:
     from companion.control.pure_pursuit import PurePursuitParams
     from companion.estimate.obstacles import ObstacleMapParams
     from companion.estimate.pose import PoseFilterParams
+    from companion.fence import FenceParams
     from companion.link.client import LinkParams
     from companion.plan.params import PlannerParams
     from companion.scenario import (
@@ -50,6 +51,7 @@ def _tables() -> list[tuple[str, str, type]]:
         ("Companion config (`--config FILE`)", "[supervisor]", SupervisorParams),
         ("Companion config (`--config FILE`)", "[link]", LinkParams),
         ("Companion config (`--config FILE`)", "[loop]", LoopParams),
+        ("Companion config (`--config FILE`)", "[fence]", FenceParams),
         ("Scenario files (`configs/scenarios/*.toml`)", "top level", Scenario),
         ("Scenario files (`configs/scenarios/*.toml`)", "[origin]", Origin),
         ("Scenario files (`configs/scenarios/*.toml`)", "[mission]", MissionSpec),
