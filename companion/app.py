@@ -154,6 +154,10 @@ class Companion:
         self._fault_logged: dict[tuple, list] = {}  # error -> [last logged s, repeats since]
         self._pending_mission = None  # a downloaded mission not loaded yet (its load raised)
         self._last_obstacles: tuple = ()
+        #: observers of each step (flight records, :mod:`companion.records`): ``before_step(now_s)``
+        #: and ``after_step(companion, now_s, decision)``; a hook that raises is logged, never
+        #: a fault of the step
+        self.hooks: list = []
 
     # ------------------------------------------------------------------ state
     @property
@@ -169,6 +173,8 @@ class Companion:
     def step(self, now_s: float) -> Decision:
         """One control period (see the module docstring); never raises."""
         self._step_faults = []
+        for hook in self.hooks:
+            self._run_hook(hook.before_step, now_s)
         ok, events = self._guarded("link", now_s, self.link.update, now_s)
         for event in events if ok else ():
             stage = "obstacle_map" if isinstance(event, ScanReceived) else "events"
@@ -204,7 +210,17 @@ class Companion:
         self._guarded("setpoint", now_s, self._command, now_s, decision)
         self._guarded("report", now_s, self._report_stop, now_s, decision)
         self.last_decision = decision
+        for hook in self.hooks:
+            self._run_hook(hook.after_step, self, now_s, decision)
         return decision
+
+    def _run_hook(self, fn, *args) -> None:
+        try:
+            fn(*args)
+        except Exception as exc:  # noqa: BLE001 - a record that fails never stops the rover
+            self.faults["record"] = self.faults.get("record", 0) + 1
+            if self.faults["record"] == 1:
+                log.error("recording failed (further failures not logged)", exc_info=exc)
 
     def _command(self, now_s: float, decision: Decision) -> None:
         engaged = self.engaged

@@ -26,8 +26,10 @@ import numpy as np
 
 from companion.app import Companion
 from companion.config import Config
+from companion.link.record import TimeBase
 from companion.link.transport import pipe
 from companion.plan.types import Pose, Trajectory
+from companion.records import Records
 from companion.scenario import Scenario
 from companion.supervisor import AvoidanceMode
 from sitl import SimOptions, Simulator
@@ -91,6 +93,8 @@ def run_simulation(
     loss: float = 0.0,
     inject=None,
     vo_at_s: tuple[float, ...] = (),
+    tlog: str | None = None,
+    decisions: str | None = None,
 ) -> SimulationResult:
     """Run ``scenario`` to the goal (or the time limit) with the companion driving.
 
@@ -123,6 +127,10 @@ def run_simulation(
         (at the first control step at or after each): the tracks, the truth, and the
         velocity-obstacle decision (the driving backend's ``last_vo_decision`` if it has
         one, else :func:`companion.avoid.choose_velocity` on the same inputs).
+    tlog, decisions
+        Write the flight records here (:mod:`companion.records`): the telemetry log
+        stamped with the simulated clock from
+        :data:`~companion.link.record.LOCKSTEP_EPOCH_US`, and the decision log.
     """
     config = config.with_vehicle(scenario.vehicle)
     sim = Simulator(
@@ -131,9 +139,23 @@ def run_simulation(
     )
     mine, theirs = pipe("companion")
     sim.add_endpoint("companion", theirs, loss=loss)
-    app = Companion(mine, config=config, avoidance=avoidance, engage=True, start_s=0.0)
+    records = Records(tlog=tlog, decisions=decisions, time_base=TimeBase.lockstep())
+    app = Companion(
+        records.wrap(mine), config=config, avoidance=avoidance, engage=True, start_s=0.0
+    )
+    records.attach(
+        app, start_s=0.0, header={"source": "simulate", "scenario": scenario.name, "seed": seed}
+    )
     if inject is not None:
         inject(app)
+    try:
+        return _run(sim, app, scenario, config, avoidance, physics_dt_s, time_limit_s, settle_s,
+                    vo_at_s)  # fmt: skip
+    finally:
+        records.close()
+
+
+def _run(sim, app, scenario, config, avoidance, physics_dt_s, time_limit_s, settle_s, vo_at_s):
 
     control_dt = 1.0 / config.loop.rate_hz
     steps_per_control = max(1, round(control_dt / physics_dt_s))

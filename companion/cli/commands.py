@@ -13,6 +13,10 @@
 ``companion demo``
     ``simulate`` on the embedded default scenario; prints a summary and where
     the plot is.
+``companion replay FILE.tlog``
+    The recorded inbound frames of a ``--tlog`` back through a fresh companion on
+    the recorded clock; where its setpoints differ from the recorded ones; the
+    same figure as ``simulate`` (:mod:`companion.records.replay`).
 ``companion sweep SCENARIO_OR_DIR... --out results.csv``
     ``simulate`` over every scenario x seed x mode x ``--set`` combination, in
     parallel processes or on a Ray cluster: a CSV row per run, a JSON summary and
@@ -81,14 +85,31 @@ def _add_run_arguments(p: argparse.ArgumentParser) -> None:
         help="arm and switch to GUIDED once a mission and a position are there",
     )
     p.add_argument("--duration-s", type=float, metavar="T", help="stop after T seconds")
+    _add_record_arguments(p)
     p.add_argument("--log-file", metavar="FILE", help="also log to this file")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+
+
+def _add_record_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--tlog",
+        metavar="FILE",
+        help="write every MAVLink frame in and out here, timestamped (.tlog, as MAVProxy's)",
+    )
+    p.add_argument(
+        "--decisions",
+        metavar="FILE",
+        help="write the decision log here (JSON lines: per control step the estimate, "
+        "tracks, backend, command and stop reason)",
+    )
 
 
 def run_run(args: argparse.Namespace) -> int:
     from companion.app import Companion
     from companion.config import load_config
+    from companion.link.record import TimeBase
     from companion.link.transport import TransportError, open_transport
+    from companion.records import Records
 
     _setup_logging(args.verbose, args.log_file)
     config = load_config(args.config)
@@ -96,10 +117,15 @@ def run_run(args: argparse.Namespace) -> int:
         transport = open_transport(args.connect)
     except TransportError as exc:
         raise CliError(str(exc)) from None
+    wall0_us = time.time_ns() // 1000
     start = time.monotonic()
+    # the tlog's stamps: the wall clock at start, then the monotonic clock the loop steps on
+    records = Records(tlog=args.tlog, decisions=args.decisions, time_base=TimeBase(wall0_us, start))
+    transport = records.wrap(transport)
     app = Companion(
         transport, config=config, avoidance=args.avoidance, engage=args.engage, start_s=start
     )
+    records.attach(app, start_s=start, header={"source": "run", "connect": args.connect})
     stop = {"why": None}
 
     def _on_signal(signum, _frame):
@@ -126,10 +152,12 @@ def run_run(args: argparse.Namespace) -> int:
         for s, h in old.items():
             signal.signal(s, h)
         now = time.monotonic()
+        records.set_time(now)
         if app.engaged:
             app.link.send_velocity_yaw_rate(now, 0.0, 0.0)
         app.link.send_statustext(f"companion: stopped ({stop['why']})")
         transport.close()
+        records.close()
         log.info("companion: stopped (%s)", stop["why"])
     return 0
 
@@ -146,6 +174,7 @@ def _add_simulate_arguments(p: argparse.ArgumentParser, *, scenario_required: bo
     p.add_argument("--plot", metavar="FILE", help="draw the run here (PNG)")
     p.add_argument("--trace", metavar="FILE", help="write the truth at every step (CSV)")
     p.add_argument("--seed", type=int, help="simulator seed (default: the scenario's)")
+    _add_record_arguments(p)
     p.add_argument(
         "--physics-dt-s", type=float, default=0.01, metavar="DT", help="simulator step (0.01 s)"
     )
@@ -208,6 +237,8 @@ def _simulate(args: argparse.Namespace, scenario_path: Path) -> int:
         time_limit_s=args.time_limit_s,
         seed=args.seed,
         vo_at_s=args.vo_at,
+        tlog=args.tlog,
+        decisions=args.decisions,
     )
     wall = time.perf_counter() - wall0
     rep = result.report
@@ -266,7 +297,7 @@ def _summary(rep: dict, args: argparse.Namespace) -> str:
         lines.append(f"  VO not reached (the run ended first): {rep['vo_at_missed_s']} s")
     if rep.get("last_stop_reason") and not rep["reached_goal"]:
         lines.append(f"  last stop reason: {rep['last_stop_reason']}")
-    for what in ("report", "plot", "trace"):
+    for what in ("report", "plot", "trace", "tlog", "decisions"):
         if getattr(args, what, None):
             lines.append(f"  {what}: {getattr(args, what)}")
     return "\n".join(lines)
@@ -285,6 +316,84 @@ def run_demo(args: argparse.Namespace) -> int:
     if not DEFAULT_SCENARIO.exists():
         raise CliError(f"the default scenario is missing: {DEFAULT_SCENARIO}")
     return _simulate(args, DEFAULT_SCENARIO)
+
+
+# ---------------------------------------------------------------------------- replay
+
+
+def _add_replay_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("tlog", metavar="FILE.tlog", help="telemetry log (companion's or MAVProxy's)")
+    p.add_argument(
+        "--decisions",
+        metavar="FILE.jsonl",
+        help="the run's decision log: step at its instants with its config and mode "
+        "(without it: steps inferred from the tlog, --config and --avoidance)",
+    )
+    p.add_argument("--config", metavar="FILE", help="companion config TOML (without --decisions)")
+    p.add_argument(
+        "--avoidance",
+        choices=("hybrid", "static", "none"),
+        help="obstacle handling (without --decisions; default hybrid)",
+    )
+    p.add_argument("--plot", metavar="FILE", help="draw the replayed run here (PNG)")
+    p.add_argument("--report", metavar="FILE", help="write the JSON report here")
+    p.add_argument(
+        "--tolerance",
+        type=float,
+        default=1e-4,
+        metavar="TOL",
+        help="speed (m/s) and yaw-rate (rad/s) difference that is no difference (1e-4)",
+    )
+    p.add_argument("-v", "--verbose", action="store_true", help="log the companion's decisions")
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    from companion.config import load_config
+    from companion.records.decisions import DecisionLogError
+    from companion.records.replay import ReplayError, replay, summary
+
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING, format="%(message)s", force=True
+    )
+    if not Path(args.tlog).is_file():
+        raise CliError(f"{args.tlog}: no such file")
+    if not (math.isfinite(args.tolerance) and args.tolerance >= 0):
+        raise CliError(f"--tolerance: must be finite and >= 0, got {args.tolerance:g}")
+    if args.decisions and (args.config or args.avoidance):
+        raise CliError("--config and --avoidance come from the decision log; give neither")
+    config = None if args.decisions else load_config(args.config)
+    try:
+        result = replay(
+            args.tlog,
+            decisions=args.decisions,
+            config=config,
+            avoidance=args.avoidance,
+            tolerance=args.tolerance,
+        )
+    except (ReplayError, DecisionLogError) as exc:
+        raise CliError(str(exc)) from None
+    rep = result.report
+    if args.report:
+        Path(args.report).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.report).write_text(json.dumps(rep, indent=2, sort_keys=True) + "\n")
+    if args.plot:
+        from companion.cli.plot_run import plot_run
+
+        d = rep["steps_differing"]
+        plot_run(
+            result,
+            args.plot,
+            title=f"replay of {Path(args.tlog).name}: {rep['steps']} steps, "
+            + (f"{d} of {rep['steps_compared']} setpoints differing" if rep["recorded_setpoints"]
+               else "no recorded commands")
+            + f", {rep['replans']} replans",
+        )  # fmt: skip
+    out = summary(rep)
+    for what in ("report", "plot"):
+        if getattr(args, what, None):
+            out += f"\n  {what}: {getattr(args, what)}"
+    print(out)
+    return 1 if rep["steps_differing"] else 0
 
 
 # ---------------------------------------------------------------------------- sweep
@@ -320,6 +429,12 @@ COMMANDS = [
         help="simulate the embedded default scenario (paper Fig. 13); plot in out/demo.png",
         add_arguments=_add_demo_arguments,
         run=run_demo,
+    ),
+    Command(
+        name="replay",
+        help="replay a telemetry log through the companion; compare its commands; plot",
+        add_arguments=_add_replay_arguments,
+        run=run_replay,
     ),
     Command(
         name="sweep",
