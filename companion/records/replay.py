@@ -106,7 +106,7 @@ def infer_instants_us(records: list[TlogRecord], period_us: int, *, ours: bool) 
     if not stamps:
         return []
     if not ours:
-        n = (stamps[-1] - stamps[0]) // period_us + 1
+        n = -(-(stamps[-1] - stamps[0]) // period_us)  # the last step at or after the last record
         return [stamps[0] + k * period_us for k in range(n + 1)]
     out = [stamps[0]]
     for b in stamps[1:]:
@@ -224,7 +224,9 @@ def replay(
             if len(a) != len(b):
                 why = "recorded only" if not b else "replayed only" if not a else "count differs"
             else:
-                worst = max(max(abs(x[0] - y[0]), abs(x[1] - y[1])) for x, y in zip(a, b))
+                worst = max(
+                    max(abs(x[0] - y[0]), abs(x[1] - y[1])) for x, y in zip(a, b, strict=True)
+                )
                 if worst > tolerance:
                     why = f"differs by {worst:.3g}"
             if why is not None:
@@ -267,7 +269,7 @@ def replay(
     report = {
         "tlog": str(tlog),
         "decisions": str(decisions) if decisions is not None else None,
-        "source": "companion" if ours else "foreign (no frame from component %d)" % comp_id,
+        "source": "companion" if ours else f"foreign (no frame from component {comp_id})",
         "step_instants": "decision log" if rec is not None else "inferred from the tlog",
         "records": len(records),
         "inbound_frames": len(inbound),
@@ -353,7 +355,9 @@ def _driven_track(inbound: list[TlogRecord], app: Companion, tb: TimeBase, t0_s:
         rate = np.interp(f[:, 0], w[:, 0], w[:, 1])
     else:
         rate = np.zeros(len(f))
-    return np.column_stack([f[:, 0], np.asarray(e, float), np.asarray(n, float), heading, speed, rate])
+    return np.column_stack(
+        [f[:, 0], np.asarray(e, float), np.asarray(n, float), heading, speed, rate]
+    )
 
 
 def summary(rep: dict) -> str:
