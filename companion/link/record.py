@@ -123,6 +123,19 @@ def _frame_length(buf: bytes | bytearray, pos: int) -> int:
     return 0
 
 
+def _split(data: bytes) -> list[bytes] | None:
+    """The frames ``data`` is made of, by their headers; None unless it is whole frames."""
+    out = []
+    pos, n = 0, len(data)
+    while pos < n:
+        length = _frame_length(data, pos)
+        if length == 0 or pos + length > n:
+            return None
+        out.append(bytes(data[pos : pos + length]))
+        pos += length
+    return out
+
+
 class TlogWriter:
     """Appends records to a ``.tlog`` through pymavlink's :class:`mavutil.mavlogfile`.
 
@@ -184,10 +197,13 @@ def read_tlog(path: str | Path) -> list[TlogRecord]:
 class RecordingTransport:
     """A transport that writes every frame read and written to a :class:`TlogWriter`.
 
-    Reads are split into frames by a :class:`~companion.link.codec.Codec` of its
-    own (bad bytes are left out of the log, unknown message ids kept); writes by
-    their headers (the link writes whole frames). Every record is stamped with
-    :attr:`now_s` mapped by ``timebase``.
+    A datagram (UDP, pipe) that is whole frames back to back is split by the
+    frames' headers (no CRC check: a frame the link drops for a bad CRC is still
+    logged, as it arrived); any other chunk (a stream's, or one with bytes that
+    are not frames) goes through a :class:`~companion.link.codec.Codec` of its
+    own, which keeps only the good frames (and those of unknown ids). Writes are
+    split by their headers (the link writes whole frames). Every record is
+    stamped with :attr:`now_s` mapped by ``timebase``.
 
     Parameters
     ----------
@@ -212,22 +228,29 @@ class RecordingTransport:
     def read(self) -> list[bytes]:
         chunks = self.inner.read()
         if chunks:
-            t_us = self.timebase.us(self.now_s)
-            for chunk in chunks:
-                for msg in self._codec.decode(chunk, end_of_datagram=self.datagram):
-                    self.writer.write(t_us, bytes(msg.get_msgbuf()))
+            self._log_read(chunks)
         return chunks
+
+    def _log_read(self, chunks: list[bytes]) -> None:
+        t_us = self.timebase.us(self.now_s)
+        for chunk in chunks:
+            frames = _split(chunk) if self.datagram else None
+            if frames is None:  # not whole frames (a stream, garbage): parse it
+                frames = [
+                    bytes(m.get_msgbuf())
+                    for m in self._codec.decode(chunk, end_of_datagram=self.datagram)
+                ]
+            for frame in frames:
+                self.writer.write(t_us, frame)
 
     def write(self, data: bytes) -> None:
         self.inner.write(data)
+        self._log_write(data)
+
+    def _log_write(self, data: bytes) -> None:
         t_us = self.timebase.us(self.now_s)
-        pos, n = 0, len(data)
-        while pos < n:
-            length = _frame_length(data, pos)
-            if length == 0 or pos + length > n:
-                break  # not frames: nothing of it goes to the log
-            self.writer.write(t_us, bytes(data[pos : pos + length]))
-            pos += length
+        for frame in _split(data) or ():  # the link writes whole frames; else nothing is logged
+            self.writer.write(t_us, frame)
 
     def fileno(self) -> int:
         return self.inner.fileno()
