@@ -144,7 +144,13 @@ def run_simulation(
         records.wrap(mine), config=config, avoidance=avoidance, engage=True, start_s=0.0
     )
     records.attach(
-        app, start_s=0.0, header={"source": "simulate", "scenario": scenario.name, "seed": seed}
+        app,
+        start_s=0.0,
+        header={
+            "source": "simulate",
+            "scenario": scenario.name,
+            "seed": scenario.seed if seed is None else seed,
+        },
     )
     if inject is not None:
         inject(app)
@@ -156,7 +162,7 @@ def run_simulation(
 
 
 def _run(sim, app, scenario, config, avoidance, physics_dt_s, time_limit_s, settle_s, vo_at_s):
-
+    """The lockstep loop of :func:`run_simulation` and its report."""
     control_dt = 1.0 / config.loop.rate_hz
     steps_per_control = max(1, round(control_dt / physics_dt_s))
     limit = time_limit_s if time_limit_s is not None else scenario.time_limit_s
