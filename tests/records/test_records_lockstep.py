@@ -195,3 +195,26 @@ def test_inferred_instants_fill_silent_steps():
     ]
     assert infer_instants_us(recs[:2], 50000, ours=False) == [1000]
     assert infer_instants_us(recs[:3], 50000, ours=False) == [1000, 51000]
+
+
+def test_a_failing_record_hook_changes_no_decision():
+    from companion.config import Config
+    from companion.scenario import load_scenario
+    from companion.simulate import run_simulation
+
+    class Broken:
+        def before_step(self, now_s):
+            raise OSError("disk full")
+
+        def after_step(self, app, now_s, decision):
+            raise OSError("disk full")
+
+    sc = load_scenario(SCENARIO)
+    plain = run_simulation(sc, Config(), time_limit_s=6.0).report
+    broken = run_simulation(
+        sc, Config(), time_limit_s=6.0, inject=lambda app: app.hooks.append(Broken())
+    ).report
+    assert broken["faults"] == {"record": 2 * 120}  # both hooks of every step, counted apart
+    assert plain["faults"] == {}
+    for key in ("path_length_m", "replans", "min_clearance_m", "truth"):
+        assert broken[key] == plain[key], key
