@@ -269,7 +269,7 @@ def replay(
     report = {
         "tlog": str(tlog),
         "decisions": str(decisions) if decisions is not None else None,
-        "source": "companion" if ours else f"foreign (no frame from component {comp_id})",
+        "source": "companion" if ours else f"foreign: no frame from component {comp_id}",
         "step_instants": "decision log" if rec is not None else "inferred from the tlog",
         "records": len(records),
         "inbound_frames": len(inbound),
@@ -393,7 +393,7 @@ def summary(rep: dict) -> str:
         lines.append(f"  decisions: {rep['decision_steps_differing']} steps differing")
     lines.append(
         f"  mission {'loaded' if rep['mission_loaded'] else 'not loaded'}, replans "
-        f"{rep['replans']}, last stop reason: {rep['last_stop_reason']}"
+        f"{rep['replans']}, last stop reason: {rep['last_stop_reason'] or 'none'}"
     )
     return "\n".join(lines)
 
