@@ -45,7 +45,7 @@ from companion.avoid.backend import VOBackend
 from companion.config import Config
 from companion.estimate.obstacles import ObstacleMap
 from companion.estimate.pose import PoseEstimate, PoseFilter
-from companion.estimate.scan import ObstacleDistanceScan, scan_to_points
+from companion.estimate.scan import ObstacleDistanceScan, ScanStatus, scan_to_points
 from companion.estimate.seen import SeenSpace
 from companion.geodesy import LocalFrame, yaw_ned_to_enu
 from companion.link.client import (
@@ -154,6 +154,7 @@ class Companion:
         self._fault_logged: dict[tuple, list] = {}  # error -> [last logged s, repeats since]
         self._pending_mission = None  # a downloaded mission not loaded yet (its load raised)
         self._last_obstacles: tuple = ()
+        self._scan_reasons: set[str] = set()  # reasons of dropped scans already logged
 
     # ------------------------------------------------------------------ state
     @property
@@ -369,6 +370,13 @@ class Companion:
             frame=scan.frame,
         )
         pts = scan_to_points(s, est.x_m, est.y_m, est.heading_rad)
+        if pts.status is not ScanStatus.OK:
+            # malformed as a whole: dropped and counted, said in the log once per reason
+            self.link.counters["scans_dropped"] += 1
+            if pts.reason not in self._scan_reasons and len(self._scan_reasons) < 32:
+                self._scan_reasons.add(pts.reason)
+                log.warning("t=%.2f scan dropped: %s", now_s, pts.reason)
+            return
         checkpoint = self.obstacle_map.checkpoint()
         try:
             self.obstacle_map.update(

@@ -13,6 +13,19 @@ The message, as the simulator publishes it and as ArduPilot's
 * No return: ``65535`` (unknown / unused), ``0`` (ArduPilot ignores it), and any
   value below ``min_distance`` or above ``max_distance`` (``max_distance + 1``
   is the spec's "nothing there").
+* What a ray without a return says of the space along it (``ScanPoints.blind``):
+  ``65535`` and values above ``max_distance`` say "nothing within range" (the
+  spec's ``max_distance + 1``; ArduPilot's sensors and the simulator send 65535
+  for it), so the ray is free up to the maximum range. ``0`` (the spec: "the
+  obstacle is practically touching the sensor") and values below
+  ``min_distance`` say nothing: the ray is *blind*, neither an obstacle (a
+  return at the sensor would be a wall inside the body that no later scan could
+  see through) nor free space.
+* A scan malformed as a whole is ``INVALID`` (no rays, the reason given):
+  increment 0, not finite or beyond one turn; angle offset not finite; a frame
+  other than the three above; an empty range window (``max_distance`` 0 or
+  below ``min_distance``); no distances. Rays beyond one turn (a field of view
+  over 360 deg) are not used.
 
 ENU angles are counter-clockwise from east, so a body-FRD ray at ``a`` degrees
 points along ``heading_enu - radians(a)``; a north-aligned one along
@@ -111,6 +124,8 @@ class ScanPoints:
     bearing_rad : (n,) direction relative to the heading, ENU rad (CCW positive)
     range_m : (n,) measured range, m (NaN without a return)
     valid : (n,) True where the ray has a return
+    blind : (n,) True where the ray says nothing of the space along it (0 or below
+        the window): neither a return nor free space (``None``: no ray is blind)
     points_m : (n, 2) return position, ENU m (NaN without a return)
     min_range_m, max_range_m : the scan's valid window, m
     step_rad : signed angular step between consecutive rays in ENU (CCW positive), rad
@@ -129,6 +144,7 @@ class ScanPoints:
     min_range_m: float
     max_range_m: float
     step_rad: float
+    blind: np.ndarray | None = None
 
     @property
     def n_rays(self) -> int:
@@ -184,13 +200,21 @@ def scan_to_points(
     Returns
     -------
     ScanPoints
-        ``status`` is ``INVALID`` (with a reason and no rays) for a zero
-        increment, an unsupported frame or an empty window.
+        ``status`` is ``INVALID`` (with a reason and no rays) for a scan
+        malformed as a whole (see the module notes): an increment that is 0,
+        not finite or beyond one turn, an angle offset that is not finite, an
+        unsupported frame, an empty window, no distances.
     """
     x_m, y_m, heading = float(x_m), float(y_m), float(heading_rad)
     step = scan.step_deg
-    if step == 0.0 or not math.isfinite(step):
+    if step == 0.0:
         return _invalid(scan, x_m, y_m, heading, "increment and increment_f are both 0")
+    if not math.isfinite(step) or abs(step) > 360.0:
+        return _invalid(scan, x_m, y_m, heading, f"increment {step} deg is not a ray step")
+    if not math.isfinite(float(scan.angle_offset_deg)):
+        return _invalid(scan, x_m, y_m, heading, "angle offset is not finite")
+    if scan.distances_cm.shape[0] == 0:
+        return _invalid(scan, x_m, y_m, heading, "no distances")
     if scan.frame not in (MAV_FRAME_BODY_FRD, *_NORTH_ALIGNED):
         return _invalid(scan, x_m, y_m, heading, f"unsupported frame {scan.frame}")
     if scan.max_distance_cm <= 0 or scan.max_distance_cm < scan.min_distance_cm:
@@ -212,6 +236,7 @@ def scan_to_points(
     valid = (
         (d != NO_RETURN_CM) & (d != 0) & (d >= scan.min_distance_cm) & (d <= scan.max_distance_cm)
     )
+    blind = ~valid & (d != NO_RETURN_CM) & (d <= scan.max_distance_cm)
     rng = np.where(valid, 0.01 * d, np.nan)
     pts = np.column_stack([x_m + rng * np.cos(angle), y_m + rng * np.sin(angle)])
     return ScanPoints(
@@ -228,4 +253,5 @@ def scan_to_points(
         min_range_m=0.01 * scan.min_distance_cm,
         max_range_m=0.01 * scan.max_distance_cm,
         step_rad=-math.radians(step),
+        blind=frozen_array(blind, dtype=bool),
     )

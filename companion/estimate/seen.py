@@ -3,7 +3,8 @@
 A path is only as safe as what is known about it. The obstacle map knows what the
 sensor saw *occupied*; this module remembers what it saw *free*: for each recent
 scan, the sector of its rays, each ray free up to its return (or up to the
-scan's maximum range when it has none). A point counts as seen free when some
+scan's maximum range when it reports nothing within range; a blind ray, 0 or
+below the window, frees nothing). A point counts as seen free when some
 scan of the last ``memory_s`` seconds covered it:
 
 * its bearing from that scan's origin falls within half a ray step of a ray
@@ -110,6 +111,8 @@ class SeenSpace:
             np.maximum(rng - self.params.occlusion_margin_m, 0.0),
             float(points.max_range_m),
         )
+        if points.blind is not None:
+            free = np.where(np.asarray(points.blind, bool), 0.0, free)  # says nothing
         if not math.isfinite(float(points.max_range_m)):
             return
         self._sectors.append(

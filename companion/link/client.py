@@ -137,6 +137,12 @@ class LinkParams:
     )
     request_streams: bool = param(True, doc="request telemetry rates with SET_MESSAGE_INTERVAL")
     max_scans: int = param(8, doc="OBSTACLE_DISTANCE scans kept until consumed", ge=1)
+    max_datagrams_per_update: int = param(
+        1000,
+        doc="datagrams read per update at most (a flood costs a bounded time per control "
+        "step; the rest wait in the socket buffer, or the kernel drops them)",
+        ge=1,
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -297,7 +303,14 @@ class AutopilotLink:
         self.mission_seq: int | None = None
         self.scans: collections.deque[ObstacleScan] = collections.deque(maxlen=params.max_scans)
         self.statustexts: collections.deque[tuple[float, int, str]] = collections.deque(maxlen=50)
+        #: what was sent and received, and what was dropped and why: ``bad_crc``,
+        #: ``truncated``, ``garbage``, ``unknown_id`` (the codec's counts),
+        #: ``other_system`` (messages from another system id than the autopilot's),
+        #: ``mission_out_of_sequence``, ``mission_duplicates``, ``scans_dropped``
         self.counters = collections.Counter()
+        if hasattr(transport, "max_datagrams_per_read"):
+            transport.max_datagrams_per_read = params.max_datagrams_per_update
+        self._autopilot_heartbeats = 0
         # protocol state
         self._events: list[Event] = []
         self._next_heartbeat_s = -math.inf
@@ -332,10 +345,26 @@ class AutopilotLink:
 
     # ------------------------------------------------------------------ main loop
     def update(self, now_s: float) -> list[Event]:
-        """Read and handle everything that arrived, run timers; return the events."""
-        for chunk in self.transport.read():
-            for msg in self.codec.decode(chunk, end_of_datagram=self.transport.datagram):
+        """Read and handle what arrived, run timers; return the events.
+
+        Bad input never raises here: frames that fail to decode are counted and
+        dropped by the codec (``counters``), a message the client cannot use is
+        counted and ignored. A UDP transport hands over at most
+        ``max_datagrams_per_update`` datagrams per call.
+        """
+        t = self.transport
+        chunks = t.read()
+        sources = getattr(t, "sources", None)
+        pin = getattr(t, "pin_peer", None)
+        for i, chunk in enumerate(chunks):
+            heard = self._autopilot_heartbeats
+            for msg in self.codec.decode(chunk, end_of_datagram=t.datagram):
                 self._handle(now_s, msg)
+            if pin is not None and self._autopilot_heartbeats != heard and sources:
+                pin(sources[i])  # replies go where the autopilot speaks from
+        c, codec = self.counters, self.codec
+        c["bad_crc"], c["truncated"] = codec.bad_crc, codec.truncated
+        c["garbage"], c["unknown_id"] = codec.garbage, codec.unknown_frames
         self._timers(now_s)
         events, self._events = self._events, []
         return events
@@ -408,6 +437,8 @@ class AutopilotLink:
             self._on_statustext(now_s, msg)
             return
         if not self._from_autopilot(msg):
+            if self.target_system is not None and msg.get_srcSystem() != self.target_system:
+                self.counters["other_system"] += 1
             return
         handler = getattr(self, "_on_" + kind.lower(), None)
         if handler is not None:
@@ -425,7 +456,10 @@ class AutopilotLink:
             # A companion takes the system id of its autopilot.
             self.codec.mav.srcSystem = sysid
         elif (sysid, compid) != (self.target_system, self.target_component):
+            if sysid != self.target_system:
+                self.counters["other_system"] += 1
             return
+        self._autopilot_heartbeats += 1
         if self._lost:
             self._lost = False
             self._events.append(AutopilotFound(now_s, sysid, compid))
@@ -534,6 +568,8 @@ class AutopilotLink:
             self._emit_text(now_s, int(msg.severity), text, src)
             return
         key = (src[0], src[1], sid)
+        if key not in self._chunks and len(self._chunks) >= 16:
+            del self._chunks[next(iter(self._chunks))]  # bounded: the oldest unfinished text
         parts = self._chunks.setdefault(key, {})
         parts[int(msg.chunk_seq)] = text
         if len(text) < 50:  # the last chunk is the one shorter than 50 characters
@@ -606,9 +642,20 @@ class AutopilotLink:
             return
         if getattr(msg, "mission_type", 0) != mavlink.MAV_MISSION_TYPE_MISSION:
             return
-        if int(msg.seq) != len(d.items):
+        seq, want = int(msg.seq), len(d.items)
+        if seq < want:
+            self.counters["mission_duplicates"] += 1  # already held: ignored
+            return
+        if seq != want:
+            # Out of order (or beyond the count): ignored, and the item wanted asked
+            # for again at once, once per update (the retry budget still applies).
             self.counters["mission_out_of_sequence"] += 1
-            return  # the timer re-requests the one we want
+            if now_s > d.last_sent_s:
+                self._request_item(want)
+                self.counters["mission_retries"] += 1
+                d.last_sent_s = now_s
+                d.attempts += 1
+            return
         d.items.append(MissionItem.from_message(msg))
         if len(d.items) == d.count:
             self._finish_download(now_s, d)

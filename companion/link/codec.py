@@ -121,7 +121,16 @@ class Codec:
     mav : mavlink.MAVLink
         The pymavlink object, for its ``*_encode`` factories.
     bad_frames : int
-        Frames dropped for a bad CRC or a malformed body.
+        Everything dropped as not a good frame: the sum of ``bad_crc``,
+        ``truncated`` and ``garbage``.
+    bad_crc : int
+        Frames whose checksum (or, for a signed or known id, body) did not check.
+    truncated : int
+        Frames cut short: the end of a datagram came before the frame's end,
+        or a stream held an incomplete frame too long.
+    garbage : int
+        Runs of bytes that are no frame (before a frame marker, or a marker
+        followed by unknown incompatibility flags).
     unknown_frames : int
         Frames of message ids this dialect does not know.
     """
@@ -130,9 +139,15 @@ class Codec:
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
         self.keep_unknown = keep_unknown
-        self.bad_frames = 0
+        self.bad_crc = 0
+        self.truncated = 0
+        self.garbage = 0
         self.unknown_frames = 0
         self._buf = bytearray()
+
+    @property
+    def bad_frames(self) -> int:
+        return self.bad_crc + self.truncated + self.garbage
 
     @property
     def system_id(self) -> int:
@@ -178,12 +193,12 @@ class Codec:
             cands = [c for c in (v1, v2) if c >= 0]
             if not cands:
                 if n > pos:
-                    self.bad_frames += 1
+                    self.garbage += 1
                 pos = n
                 break
             start = min(cands)
             if start > pos:
-                self.bad_frames += 1  # garbage before a frame marker
+                self.garbage += 1  # bytes before a frame marker
             pos = start
             hdr = _HEADER_V2 if buf[pos] == 0xFD else _HEADER_V1
             if n - pos < hdr:
@@ -192,7 +207,7 @@ class Codec:
             if buf[pos] == 0xFD and buf[pos + 2] & mavlink.MAVLINK_IFLAG_SIGNED:
                 length += mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
             if buf[pos] == 0xFD and buf[pos + 2] & ~mavlink.MAVLINK_IFLAG_SIGNED & 0xFF:
-                self.bad_frames += 1  # unknown incompatibility flags: not a frame
+                self.garbage += 1  # unknown incompatibility flags: not a frame
                 pos += 1
                 continue
             if n - pos < length:
@@ -200,7 +215,7 @@ class Codec:
             try:
                 msg = self.mav.decode(bytearray(buf[pos : pos + length]))
             except Exception:  # noqa: BLE001 - any malformed frame: resync on next byte
-                self.bad_frames += 1
+                self.bad_crc += 1
                 pos += 1
                 continue
             if msg.get_type().startswith("UNKNOWN"):
@@ -210,7 +225,7 @@ class Codec:
                 # with a marker, and the scan goes on from the next byte.
                 end = pos + length
                 if end < n and buf[end] not in (0xFD, 0xFE):
-                    self.bad_frames += 1
+                    self.bad_crc += 1  # (no CRC to check: junk after a marker)
                     pos += 1
                     continue
                 pos = end
@@ -225,9 +240,9 @@ class Codec:
             # A truncated frame: look for frames inside it, then drop what is left.
             rest = bytes(buf[1:])
             buf.clear()
-            self.bad_frames += 1
+            self.truncated += 1
             out.extend(self.decode(rest, end_of_datagram=True))
         elif len(buf) > _MAX_PENDING:
-            self.bad_frames += 1
+            self.truncated += 1
             buf.clear()
         return out

@@ -88,13 +88,32 @@ def _split_host_port(rest: str, url: str) -> tuple[str, int]:
 
 
 class UdpTransport:
-    """A UDP socket, listening (``udpin``) or sending to a fixed peer (``udpout``)."""
+    """A UDP socket, listening (``udpin``) or sending to a fixed peer (``udpout``).
+
+    One :meth:`read` takes at most ``max_datagrams_per_read`` datagrams, so a
+    flood costs a bounded time per call; the rest wait in the socket's buffer
+    (and what does not fit there the kernel drops). :attr:`sources` holds the
+    sender of each datagram of the last read. A listening socket replies to the
+    last sender until :meth:`pin_peer` names the one to reply to (the link pins
+    its autopilot's address, so that datagrams from anyone else on the port do
+    not take the replies away).
+    """
 
     datagram = True
 
-    def __init__(self, host: str, port: int, listen: bool, url: str = ""):
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        listen: bool,
+        url: str = "",
+        max_datagrams_per_read: int = 1000,
+    ):
         self.url = url or f"{'udpin' if listen else 'udpout'}:{host}:{port}"
         self.listen = listen
+        self.max_datagrams_per_read = max_datagrams_per_read
+        self.sources: list[tuple[str, int]] = []
+        self._pinned = False
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.sent_packets = 0
@@ -116,20 +135,31 @@ class UdpTransport:
 
     def read(self) -> list[bytes]:
         out: list[bytes] = []
-        while True:
+        sources: list[tuple[str, int]] = []
+        refused = 0
+        while len(out) < self.max_datagrams_per_read:
             try:
                 data, addr = self.sock.recvfrom(_MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError as exc:
                 # ECONNREFUSED after sending to a closed port: not fatal for UDP.
-                if exc.errno == errno.ECONNREFUSED:
+                if exc.errno == errno.ECONNREFUSED and refused < 16:
+                    refused += 1
                     continue
                 break
-            if self.listen:
+            if self.listen and not self._pinned:
                 self.peer = addr
             out.append(data)
+            sources.append(addr)
+        self.sources = sources
         return out
+
+    def pin_peer(self, addr: tuple[str, int]) -> None:
+        """Reply to ``addr`` from now on (a listening socket; ignored by ``udpout``)."""
+        if self.listen:
+            self.peer = addr
+            self._pinned = True
 
     def write(self, data: bytes) -> None:
         if self.peer is None:
