@@ -205,6 +205,7 @@ def route_from_items(items: list[MissionItem], default_width_m: float) -> GeoRou
             seqs.append(it.seq)
         elif (
             it.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE
+            and math.isfinite(it.param1)  # a NaN param1 (QGC's null) is no corridor item
             and int(round(it.param1)) == CORRIDOR_SCRIPT_ID
         ):
             if not (math.isfinite(it.param2) and it.param2 > 0):

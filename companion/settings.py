@@ -93,6 +93,12 @@ def load_toml(path: str | Path) -> dict[str, Any]:
         raise SettingsError("", f"no such file: {p}") from None
     except tomllib.TOMLDecodeError as exc:
         raise SettingsError("", f"not valid TOML: {exc}", source=str(p)) from None
+    except UnicodeDecodeError as exc:  # TOML is UTF-8; tomllib lets this one through
+        raise SettingsError(
+            "", f"not valid TOML: byte {exc.start} is not UTF-8", source=str(p)
+        ) from None
+    except OSError as exc:
+        raise SettingsError("", f"cannot read {p}: {exc.strerror or exc}") from None
 
 
 def build(cls: type[T], data: Mapping[str, Any], where: str = "", source: str | None = None) -> T:

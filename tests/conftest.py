@@ -30,3 +30,19 @@ def _load_module(name: str, path):
 def load_module():
     """``load_module(name, path)``: a test helper module, imported by its path."""
     return _load_module
+
+
+def _hypothesis_profiles() -> None:
+    """``ci`` (default): few examples, no deadline, derandomised (CI stays in budget);
+    ``long``: ``HYPOTHESIS_PROFILE=long pytest tests/fuzz tests/plan/test_plan_properties.py``."""
+    try:
+        from hypothesis import HealthCheck, settings
+    except ImportError:  # the test extra is not installed
+        return
+    common = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow])
+    settings.register_profile("ci", max_examples=60, derandomize=True, **common)
+    settings.register_profile("long", max_examples=5000, **common)
+    settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+_hypothesis_profiles()
