@@ -58,3 +58,33 @@ def write_section(name: str, title: str, body: str) -> None:
         else old.rstrip() + "\n\n" + block + "\n"
     )
     RESULTS.write_text(new)
+
+
+RELIABILITY = "## Reliability (issue 9)"
+BAD_INPUT = "### Bad input and fuzzing (issue 9)"
+
+
+def write_subsection(name: str, title: str, body: str) -> None:
+    """Print ``body`` and store it as block ``name`` under "### Bad input and fuzzing
+    (issue 9)" of "## Reliability (issue 9)" at the end of bench/RESULTS.md (both
+    headings made when absent); running again replaces only that block."""
+    text = f"{title}\n\n{machine_line()}\n\n{body.strip()}\n"
+    print(text)
+    old = RESULTS.read_text() if RESULTS.exists() else HEADER
+    block = f"<!-- BEGIN {name} -->\n{text}<!-- END {name} -->"
+    pattern = re.compile(
+        rf"<!-- BEGIN {re.escape(name)} -->.*?<!-- END {re.escape(name)} -->", re.S
+    )
+    if pattern.search(old):
+        new = pattern.sub(lambda _m: block, old)
+    else:
+        if RELIABILITY not in old:
+            old = old.rstrip() + f"\n\n{RELIABILITY}\n"
+        if BAD_INPUT not in old:
+            old = old.rstrip() + f"\n\n{BAD_INPUT}\n"
+        # at the end of the bad-input subsection: before the next heading of its level or above
+        start = old.index(BAD_INPUT) + len(BAD_INPUT)
+        nxt = re.search(r"^#{1,3} ", old[start:], re.M)
+        cut = start + nxt.start() if nxt else len(old)
+        new = old[:cut].rstrip() + "\n\n" + block + "\n" + ("\n" + old[cut:] if nxt else "")
+    RESULTS.write_text(new)

@@ -306,6 +306,7 @@ class AutopilotLink:
         #: what was sent and received, and what was dropped and why: ``bad_crc``,
         #: ``truncated``, ``garbage``, ``unknown_id`` (the codec's counts),
         #: ``other_system`` (messages from another system id than the autopilot's),
+        #: ``foreign_datagrams`` (UDP from another address than the autopilot's),
         #: ``mission_out_of_sequence``, ``mission_duplicates``, ``scans_dropped``
         self.counters = collections.Counter()
         if hasattr(transport, "max_datagrams_per_read"):
@@ -365,6 +366,8 @@ class AutopilotLink:
         c, codec = self.counters, self.codec
         c["bad_crc"], c["truncated"] = codec.bad_crc, codec.truncated
         c["garbage"], c["unknown_id"] = codec.garbage, codec.unknown_frames
+        if hasattr(t, "foreign_datagrams"):
+            c["foreign_datagrams"] = t.foreign_datagrams
         self._timers(now_s)
         events, self._events = self._events, []
         return events
@@ -392,6 +395,9 @@ class AutopilotLink:
                 self._lost = True
                 self._streams_requested = False
                 self._events.append(AutopilotLost(now_s, silent))
+                unpin = getattr(self.transport, "unpin", None)
+                if unpin is not None:
+                    unpin()  # the autopilot may speak from another address now
         if self.connected and not self._streams_requested:
             self._request_streams(now_s)
             self._streams_requested = True

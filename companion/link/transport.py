@@ -92,11 +92,16 @@ class UdpTransport:
 
     One :meth:`read` takes at most ``max_datagrams_per_read`` datagrams, so a
     flood costs a bounded time per call; the rest wait in the socket's buffer
-    (and what does not fit there the kernel drops). :attr:`sources` holds the
+    (and what does not fit there the kernel drops: the buffer asked for,
+    ``recv_buffer_bytes``, holds some 4000 small datagrams, 0.4 s of a
+    10 000/s flood, where Linux's default holds about 200; the kernel caps the
+    request at ``net.core.rmem_max``). :attr:`sources` holds the
     sender of each datagram of the last read. A listening socket replies to the
-    last sender until :meth:`pin_peer` names the one to reply to (the link pins
-    its autopilot's address, so that datagrams from anyone else on the port do
-    not take the replies away).
+    last sender until :meth:`pin_peer` names its peer (the link pins its
+    autopilot's address); from then on datagrams from any other address are
+    dropped unread (counted in ``foreign_datagrams``: they neither take the
+    replies away nor cost a decode) until :meth:`unpin` (the link unpins when
+    the autopilot falls silent, so an autopilot that moved is heard again).
     """
 
     datagram = True
@@ -108,14 +113,18 @@ class UdpTransport:
         listen: bool,
         url: str = "",
         max_datagrams_per_read: int = 1000,
+        recv_buffer_bytes: int = 4 << 20,
     ):
         self.url = url or f"{'udpin' if listen else 'udpout'}:{host}:{port}"
         self.listen = listen
         self.max_datagrams_per_read = max_datagrams_per_read
         self.sources: list[tuple[str, int]] = []
         self._pinned = False
+        self.foreign_datagrams = 0
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
+        with contextlib.suppress(OSError):  # best effort: the kernel caps it (rmem_max)
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, recv_buffer_bytes)
         self.sent_packets = 0
         self.dropped_writes = 0
         try:
@@ -137,7 +146,7 @@ class UdpTransport:
         out: list[bytes] = []
         sources: list[tuple[str, int]] = []
         refused = 0
-        while len(out) < self.max_datagrams_per_read:
+        for _ in range(self.max_datagrams_per_read):
             try:
                 data, addr = self.sock.recvfrom(_MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
@@ -148,7 +157,10 @@ class UdpTransport:
                     refused += 1
                     continue
                 break
-            if self.listen and not self._pinned:
+            if self.listen:
+                if self._pinned and addr != self.peer:
+                    self.foreign_datagrams += 1
+                    continue
                 self.peer = addr
             out.append(data)
             sources.append(addr)
@@ -160,6 +172,10 @@ class UdpTransport:
         if self.listen:
             self.peer = addr
             self._pinned = True
+
+    def unpin(self) -> None:
+        """Accept datagrams from anyone again (and reply to the last sender)."""
+        self._pinned = False
 
     def write(self, data: bytes) -> None:
         if self.peer is None:

@@ -27,8 +27,8 @@ from companion.config import load_config
 from companion.link.client import AutopilotLink, LinkParams
 from companion.link.codec import Codec, mavlink
 from companion.link.transport import pipe
-from companion.missions import parse_mission
 from companion.mission_items import MissionError
+from companion.missions import parse_mission
 from companion.scenario import load_scenario
 from companion.settings import SettingsError
 

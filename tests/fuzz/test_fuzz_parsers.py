@@ -19,11 +19,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 sys.path.insert(0, str(Path(__file__).parent))
+import contextlib
+
 import _targets as T  # noqa: E402
 
 from companion.link.codec import Codec  # noqa: E402
-from companion.missions import parse_mission  # noqa: E402
 from companion.mission_items import MissionError  # noqa: E402
+from companion.missions import parse_mission  # noqa: E402
 from companion.settings import SettingsError, load_toml  # noqa: E402
 
 
@@ -88,10 +90,8 @@ def test_a_plan_with_any_value_replaced_raises_only_mission_error(data):
     for k in where[:-1]:
         node = node[k]
     node[where[-1]] = value
-    try:
+    with contextlib.suppress(MissionError):
         parse_mission(json.dumps(plan), default_width_m=5.0, format="plan")
-    except MissionError:
-        pass
 
 
 _TOML_VALUE = st.one_of(
