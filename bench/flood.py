@@ -19,6 +19,7 @@ starts), the step's own cost, what the link dropped, and whether it still drove.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import random
 import socket
@@ -76,10 +77,8 @@ def flood(port: int, rate_hz: float, duration_s: float) -> int:
                 break
             due = int((now - t0) * rate_hz)
             while sent < due:
-                try:
+                with contextlib.suppress(OSError):
                     s.sendto(frames[sent % len(frames)], ("127.0.0.1", port))
-                except OSError:
-                    pass
                 sent += 1
             time.sleep(0.001)
     finally:

@@ -62,9 +62,13 @@ def test_random_bytes_never_raise_in_the_codec(data):
     _assert_ok("link", data)
 
 
+def _json_containers(inner):
+    return st.one_of(st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=8), inner))
+
+
 _JSON = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
-    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner),
+    _json_containers,
     max_leaves=12,
 )
 
