@@ -8,7 +8,12 @@ takes the time (``now_s``) and does one control period's work:
 2. a new mission: turn its items into the route in the local ENU frame around
    home (seq 0), with the corridor widths of its width items;
 3. the pose filter: predict to ``now_s`` with the setpoint in force, then fuse
-   the position fix, heading and velocity that arrived;
+   the position fix, heading and velocity that arrived; on a slow link
+   (``loop.latency_compensation``, the one-way delay ``d`` measured with
+   ``TIMESYNC``) the filter runs at ``now_s - d`` (when the telemetry left the
+   autopilot), each setpoint is dated ``now_s + d`` (when it reaches the
+   autopilot), and the supervisor steers by the pose predicted to ``now_s + d``
+   over that setpoint history;
 4. a new ``OBSTACLE_DISTANCE`` scan: into the obstacle map, with the pose
    estimate;
 5. the supervisor decides (drive, or stop with a reason);
@@ -179,6 +184,12 @@ class Companion:
         if not self._guarded("pose_filter", now_s, self._fuse, now_s)[0]:
             self.filter.restore(checkpoint)  # no half-done update: the state before it
         est = self.filter.estimate
+        delay = self._link_delay_s()
+        if delay > 0.0 and est.initialized:
+            # steer by the pose when this step's setpoint reaches the autopilot
+            ok, ahead = self._guarded("pose_filter", now_s, self.filter.predicted, now_s + delay)
+            if ok:
+                est = ahead
         ok, obstacles = self._guarded("obstacle_query", now_s, self._obstacles, now_s)
         if ok:
             self._last_obstacles = obstacles
@@ -211,7 +222,8 @@ class Companion:
         if engaged:
             self.link.send_velocity_yaw_rate(now_s, decision.speed_m_s, decision.yaw_rate_rad_s)
             self._cmd = (decision.speed_m_s, decision.yaw_rate_rad_s)
-            self.filter.set_commands(*self._cmd)
+            # in force at the vehicle once it gets there (now on a fast link)
+            self.filter.schedule_commands(now_s + self._link_delay_s(), *self._cmd)
         else:
             # somebody else drives: no setpoint, and no command to predict with
             self.filter.set_commands(None, None)
@@ -335,9 +347,18 @@ class Companion:
         self.supervisor.set_route(route)
 
     # ------------------------------------------------------------------ estimation
+    def _link_delay_s(self) -> float:
+        """The one-way delay compensated (0: off, or not measured yet), s."""
+        loop = self.config.loop
+        d = self.link.one_way_delay_s
+        if not loop.latency_compensation or d is None:
+            return 0.0
+        return min(d, loop.max_latency_s)
+
     def _fuse(self, now_s: float) -> None:
         f = self.filter
-        f.predict(now_s)
+        delay = self._link_delay_s()  # telemetry left the autopilot this long ago
+        f.predict(now_s - delay)
         link = self.link
         fix = link.position
         if self.frame is None and link.home is not None:
@@ -345,13 +366,13 @@ class Companion:
         if fix is not None and fix is not self._used_fix and self.frame is not None:
             self._used_fix = fix
             e, n = self.frame.to_enu(fix.lat_deg, fix.lon_deg)
-            f.update_position(fix.t_s, float(e), float(n))
-            f.update_velocity(fix.t_s, fix.east_speed_m_s, fix.north_speed_m_s)
+            f.update_position(fix.t_s - delay, float(e), float(n))
+            f.update_velocity(fix.t_s - delay, fix.east_speed_m_s, fix.north_speed_m_s)
         att = link.attitude
         if att is not None and att is not self._used_attitude:
             self._used_attitude = att
-            f.update_heading(att.t_s, float(yaw_ned_to_enu(att.yaw_ned_rad)))
-            f.update_yaw_rate(att.t_s, -att.yaw_rate_ned_rad_s)
+            f.update_heading(att.t_s - delay, float(yaw_ned_to_enu(att.yaw_ned_rad)))
+            f.update_yaw_rate(att.t_s - delay, -att.yaw_rate_ned_rad_s)
         if not f.finite:
             raise FloatingPointError("pose filter state is not finite")
 

@@ -82,6 +82,18 @@ class LoopParams:
     statustext_period_s: float = param(
         5.0, doc="shortest time between two STATUSTEXTs repeating a stop reason", unit="s", gt=0
     )
+    latency_compensation: bool = param(
+        True,
+        doc="on a slow link: date telemetry by the one-way delay measured with TIMESYNC, "
+        "and steer by the pose predicted to when the setpoint reaches the autopilot",
+    )
+    max_latency_s: float = param(
+        0.5,
+        doc="one-way delay compensated at most (a longer measured delay counts as this)",
+        unit="s",
+        ge=0,
+        le=5,
+    )
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

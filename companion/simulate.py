@@ -10,8 +10,9 @@ faster than real time and the same for the same seed.
 Every figure of the report comes from the simulator's ground truth, not from
 the companion's belief: collisions, clearance, corridor excursion,
 accelerations reached, distance driven, the estimate's error against the true
-position, and the cross-track error of the true position against the path the
-companion was following. Only ``loop_ms_*`` (the wall-clock cost of the
+position, the cross-track error of the true position against the path the
+companion was following (``cross_track_rms_m``) and against the route's centre
+line (``route_cross_track_rms_m``). Only ``loop_ms_*`` (the wall-clock cost of the
 companion's control step) depends on the machine.
 """
 
@@ -89,6 +90,7 @@ def run_simulation(
     settle_s: float = 1.0,
     seed: int | None = None,
     loss: float = 0.0,
+    latency_s: float = 0.0,
     inject=None,
     vo_at_s: tuple[float, ...] = (),
 ) -> SimulationResult:
@@ -113,8 +115,10 @@ def run_simulation(
         Give up after this much simulated time (default the scenario's).
     settle_s
         Keep running this long after the goal is reached (the stop).
-    seed, loss
-        Passed to the simulator (``loss`` on the companion's link).
+    seed, loss, latency_s
+        Passed to the simulator: ``loss`` (share of packets dropped) and
+        ``latency_s`` (delay of every packet, s) on the companion's link, each
+        direction.
     inject : callable, optional
         Called with the :class:`~companion.app.Companion` before the run starts:
         fault injection for tests (replace a stage with one that fails).
@@ -130,7 +134,7 @@ def run_simulation(
         options=SimOptions(physics_dt_s=physics_dt_s, preload_mission=True, seed=seed),
     )
     mine, theirs = pipe("companion")
-    sim.add_endpoint("companion", theirs, loss=loss)
+    sim.add_endpoint("companion", theirs, loss=loss, latency_s=latency_s)
     app = Companion(mine, config=config, avoidance=avoidance, engage=True, start_s=0.0)
     if inject is not None:
         inject(app)
@@ -166,7 +170,7 @@ def run_simulation(
         while vo_pending and t >= vo_pending[0] - 1e-9:
             vo_snaps.append(_vo_snapshot(app, sim, scenario, config, t, vo_pending.pop(0)))
         truth = sim.truth
-        est = app.estimate
+        est = app.filter.predicted(t)  # the belief of now (the filter lags on a slow link)
         if est.initialized:
             est_err2.append((est.x_m - truth.x_m) ** 2 + (est.y_m - truth.y_m) ** 2)
             estimates.append((t, est.x_m, est.y_m))
@@ -206,8 +210,11 @@ def run_simulation(
         "plans": len(backend.plans),
         **{k: int(v) for k, v in backend.counters.items()},
         "cross_track_rms_m": _rms(xtrack2),
+        "route_cross_track_rms_m": truth_report["route_cross_track_rms_m"],
         "position_error_rms_m": _rms(est_err2),
         "raw_position_error_rms_m": truth_report["published_position_error_rms_m"],
+        "link_round_trip_s": _round(app.link.round_trip_s),
+        "mission_download_s": _download_s(app),
         "loop_ms_p50": _pct(loop_ms, 50),
         "loop_ms_p99": _pct(loop_ms, 99),
         "simulated_s": round(sim.t_s, 6),
@@ -334,9 +341,21 @@ class _MoverStats:
         return out
 
 
+def _download_s(app: Companion) -> float | None:
+    """How long the first mission download took, s (None: no mission)."""
+    m = app.link.mission
+    if m is None or not math.isfinite(m.started_s):
+        return None
+    return round(m.downloaded_s - m.started_s, 6)
+
+
 def exit_code(report: dict) -> int:
     """0 only when the goal was reached with no collision."""
     return 0 if report["reached_goal"] and report["collisions"] == 0 else 1
+
+
+def _round(value: float | None) -> float | None:
+    return None if value is None else round(float(value), 6)
 
 
 def _rms(values: list[float]) -> float | None:

@@ -67,6 +67,8 @@ API
     overlap), ``closest_approach`` (per obstacle: ``obstacle``, ``moving``,
     ``t_s``, ``clearance_m``, ``vehicle_xy_m``, ``vehicle_heading_rad``,
     ``obstacle_xy_m`` at the minimum), ``max_corridor_excursion_m``,
+    ``route_cross_track_rms_m`` and ``max_route_cross_track_m`` (the centre's
+    distance from the route's centre line while moving, before the goal),
     ``max_tangential_accel_m_s2``, ``max_radial_accel_m_s2``,
     ``distance_driven_m``, ``duration_s``, ``published_position_error_rms_m``,
     ``packets_dropped`` ... rounded to 6 decimals, sorted keys: byte-identical

@@ -393,6 +393,8 @@ class Simulator:
             ],
             "max_corridor_excursion_m": r(m.max_excursion_m),
             "corridor_excursion_time_s": r(m.excursion_time_s),
+            "route_cross_track_rms_m": r(m.route_cross_track_rms_m),
+            "max_route_cross_track_m": r(m.max_route_cross_track_m),
             "max_tangential_accel_m_s2": r(m.max_tangential_accel_m_s2),
             "max_radial_accel_m_s2": r(m.max_radial_accel_m_s2),
             "limit_tangential_accel_m_s2": r(self.scenario.vehicle.max_tangential_accel_m_s2),

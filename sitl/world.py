@@ -295,6 +295,12 @@ class TruthMonitor:
         self._cand_c0: tuple[float, float] | None = None
         self._cand: Corridor | None = None
         self._cand_legs: list[tuple[float, float, float, float, float, float]] = []
+        # cross-track from the route's centre line, while moving before the goal
+        self.route_cross_track_sq_s = 0.0  # integral of the squared distance, m^2 s
+        self.route_cross_track_time_s = 0.0
+        self.max_route_cross_track_m = 0.0
+        self._cl_c0: tuple[float, float] | None = None
+        self._cl_legs: list[tuple[float, float, float, float, float]] = []
 
     @property
     def min_clearance_m(self) -> float:
@@ -318,6 +324,41 @@ class TruthMonitor:
             (float(a[0]), float(a[1]), float(dd[0]), float(dd[1]), float(l2), float(hw))
             for a, dd, l2, hw in zip(sub.a, sub._d, sub._len2, sub.half_width_m, strict=True)
         ]
+
+    @property
+    def route_cross_track_rms_m(self) -> float | None:
+        """Time-weighted RMS distance of the centre from the route's centre line, m.
+
+        Over the steps while moving (``|speed| > 0.05 m/s``) until the goal is
+        reached; the nearest leg's segment (including the offsets an avoidance
+        takes on purpose). None before any such step.
+        """
+        if self.route_cross_track_time_s <= 0.0:
+            return None
+        return math.sqrt(self.route_cross_track_sq_s / self.route_cross_track_time_s)
+
+    def _centre_line_distance(self, x: float, y: float) -> float:
+        # The legs whose segment is within d_min + 2 refresh of c0 hold the nearest one
+        # for every point within refresh of c0 (triangle inequality), as above.
+        c0 = self._cl_c0
+        if c0 is None or math.hypot(x - c0[0], y - c0[1]) > self._REFRESH_M:
+            cor = self.corridor
+            rel = np.array([x, y]) - cor.a
+            t = np.clip((rel * cor._d).sum(axis=1) / cor._len2, 0.0, 1.0)
+            d = np.hypot(rel[:, 0] - t * cor._d[:, 0], rel[:, 1] - t * cor._d[:, 1])
+            keep = np.nonzero(d <= d.min() + 2.0 * self._REFRESH_M + 1e-9)[0]
+            self._cl_legs = [
+                (float(cor.a[i, 0]), float(cor.a[i, 1]), float(cor._d[i, 0]), float(cor._d[i, 1]),
+                 float(cor._len2[i]))
+                for i in keep
+            ]  # fmt: skip
+            self._cl_c0 = (x, y)
+        best = math.inf
+        for ax, ay, dx, dy, l2 in self._cl_legs:
+            t = ((x - ax) * dx + (y - ay) * dy) / l2
+            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+            best = min(best, math.hypot(x - ax - t * dx, y - ay - t * dy))
+        return best
 
     def _excursion(self, x: float, y: float, heading: float) -> float:
         c0 = self._cand_c0
@@ -348,6 +389,13 @@ class TruthMonitor:
             self.excursion_time_s += dt_s
             if exc > self.max_excursion_m:
                 self.max_excursion_m = exc
+
+        if self.goal_time_s is None and abs(speed_m_s) > 0.05:
+            xt = self._centre_line_distance(x_m, y_m)
+            self.route_cross_track_sq_s += xt * xt * dt_s
+            self.route_cross_track_time_s += dt_s
+            if xt > self.max_route_cross_track_m:
+                self.max_route_cross_track_m = xt
 
         gd = math.hypot(x_m - self.goal_m[0], y_m - self.goal_m[1])
         if gd < self.min_goal_distance_m:

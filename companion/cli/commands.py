@@ -151,6 +151,20 @@ def _add_simulate_arguments(p: argparse.ArgumentParser, *, scenario_required: bo
     )
     p.add_argument("--time-limit-s", type=float, metavar="T", help="give up after T simulated s")
     p.add_argument(
+        "--loss",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="share of the companion link's packets dropped, each way, in [0, 1) (seeded)",
+    )
+    p.add_argument(
+        "--latency-ms",
+        type=float,
+        default=0.0,
+        metavar="MS",
+        help="delay of every packet on the companion link, each way (one-way), simulated ms",
+    )
+    p.add_argument(
         "--vo-at",
         type=_instants,
         default=(),
@@ -199,6 +213,10 @@ def _simulate(args: argparse.Namespace, scenario_path: Path) -> int:
         raise CliError(
             f"--vo-at: {', '.join(f'{t:g}' for t in late)} s beyond the time limit {limit:g} s"
         )
+    if not 0 <= args.loss < 1:
+        raise CliError(f"--loss: must be in [0, 1), got {args.loss:g}")
+    if not 0 <= args.latency_ms <= 10_000:
+        raise CliError(f"--latency-ms: must be in [0, 10000] ms, got {args.latency_ms:g}")
     wall0 = time.perf_counter()
     result = run_simulation(
         scenario,
@@ -207,6 +225,8 @@ def _simulate(args: argparse.Namespace, scenario_path: Path) -> int:
         physics_dt_s=args.physics_dt_s,
         time_limit_s=args.time_limit_s,
         seed=args.seed,
+        loss=args.loss,
+        latency_s=args.latency_ms / 1000.0,
         vo_at_s=args.vo_at,
     )
     wall = time.perf_counter() - wall0
@@ -250,6 +270,14 @@ def _summary(rep: dict, args: argparse.Namespace) -> str:
         f"  control step p50 {f(rep['loop_ms_p50'], ' ms')}, p99 {f(rep['loop_ms_p99'], ' ms')}; "
         f"{f(rep['speedup_x_real_time'])}x real time",
     ]
+    if getattr(args, "loss", 0.0) or getattr(args, "latency_ms", 0.0):
+        rtt = rep.get("link_round_trip_s")
+        lines.append(
+            f"  link: loss {args.loss:g}, latency {args.latency_ms:g} ms each way; round trip "
+            f"measured {f(None if rtt is None else rtt * 1e3, ' ms')}, mission downloaded in "
+            f"{f(rep.get('mission_download_s'), ' s')}, route cross-track RMS "
+            f"{f(rep.get('route_cross_track_rms_m'), ' m')}"
+        )
     for ev in rep.get("truth", {}).get("collision_events", ()):
         lines.append(
             f"  collision t={ev['t_s']:.2f} s with obstacle {ev['obstacle']} at "

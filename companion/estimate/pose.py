@@ -39,6 +39,12 @@ covariance grows and :class:`PoseEstimate` reports ``position_sigma_m`` and
 ``position_age_s`` so that the supervisor can stop when the estimate is too
 uncertain.
 
+Slow links: :meth:`PoseFilter.schedule_commands` dates a setpoint by when it
+reaches the vehicle (later than it was sent), so that predictions use the
+command history the vehicle actually follows; :meth:`PoseFilter.predicted` is
+the estimate predicted ahead (to when the next setpoint takes effect) without
+changing the filter.
+
 Time: every call carries ``t_s`` (the caller's clock; never read here).
 ``predict`` to an earlier time is ignored. A measurement older than the last
 accepted one of its kind (or repeating its time stamp) is stale and ignored; one
@@ -49,6 +55,7 @@ is stale.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import enum
 import math
@@ -296,6 +303,10 @@ class PoseFilter:
         self._t_s = float(t0_s)
         self._speed_cmd: float | None = None
         self._yaw_rate_cmd: float | None = None
+        # (t_s, speed, yaw rate): commands that take effect later (schedule_commands)
+        self._scheduled: collections.deque[tuple[float, float | None, float | None]] = (
+            collections.deque()
+        )
         self._has_position = False
         self._has_heading = False
         self._last_t: dict[str, float] = {}
@@ -329,6 +340,7 @@ class PoseFilter:
             self._rejected,
             self._stale,
             self._relocations,
+            tuple(self._scheduled),
         )
 
     def restore(self, checkpoint: object) -> None:
@@ -347,7 +359,9 @@ class PoseFilter:
             self._rejected,
             self._stale,
             self._relocations,
+            scheduled,
         ) = checkpoint
+        self._scheduled = collections.deque(scheduled)
         ekf = self._ekf
         ekf.x, ekf.P = x.copy(), P.copy()
         ekf.x_prior, ekf.P_prior = x.copy(), P.copy()
@@ -401,11 +415,69 @@ class PoseFilter:
         return True
 
     def set_commands(self, speed_cmd_m_s: float | None, yaw_rate_cmd_rad_s: float | None) -> None:
-        """Set the commands in force from now on (``None``: hold the speed / yaw rate)."""
+        """Set the commands in force from now on (``None``: hold the speed / yaw rate).
+
+        Commands scheduled for later (:meth:`schedule_commands`) are dropped.
+        """
+        self._scheduled.clear()
         self._speed_cmd = None if speed_cmd_m_s is None else float(speed_cmd_m_s)
         self._yaw_rate_cmd = None if yaw_rate_cmd_rad_s is None else float(yaw_rate_cmd_rad_s)
 
+    def schedule_commands(
+        self, t_s: float, speed_cmd_m_s: float | None, yaw_rate_cmd_rad_s: float | None
+    ) -> None:
+        """Set the commands in force from ``t_s`` on: a setpoint that reaches the vehicle later.
+
+        Until ``t_s`` the vehicle follows the commands before (those in force and
+        those scheduled earlier); every prediction through ``t_s`` switches there.
+        ``t_s`` at or before the filter's time: in force at once (as
+        :meth:`set_commands`). Times earlier than the last one scheduled are taken
+        as that one (a setpoint cannot overtake an earlier one).
+
+        Parameters
+        ----------
+        t_s : float
+            When the commands take effect at the vehicle, s (the caller's clock).
+        speed_cmd_m_s : float or None
+            Speed setpoint, m/s (``None``: hold the speed).
+        yaw_rate_cmd_rad_s : float or None
+            ENU yaw-rate setpoint, rad/s (``None``: hold the yaw rate).
+        """
+        v = None if speed_cmd_m_s is None else float(speed_cmd_m_s)
+        w = None if yaw_rate_cmd_rad_s is None else float(yaw_rate_cmd_rad_s)
+        t_s = float(t_s)
+        if t_s <= self._t_s and not self._scheduled:
+            self._speed_cmd, self._yaw_rate_cmd = v, w
+            return
+        if self._scheduled:
+            t_s = max(t_s, self._scheduled[-1][0])
+        self._scheduled.append((t_s, v, w))
+
+    def predicted(self, t_s: float) -> PoseEstimate:
+        """The estimate predicted to ``t_s`` with the commands in force and scheduled meanwhile.
+
+        The filter itself does not change (a later measurement may still be
+        fused at its own time). ``t_s`` at or before the filter's time: the
+        current :attr:`estimate`.
+        """
+        if not float(t_s) > self._t_s:
+            return self.estimate
+        checkpoint = self.checkpoint()
+        try:
+            self._advance(float(t_s))
+            return self.estimate
+        finally:
+            self.restore(checkpoint)
+
     def _advance(self, t_s: float) -> None:
+        # the scheduled commands take effect on the way
+        while self._scheduled and self._scheduled[0][0] <= t_s:
+            t_c, v, w = self._scheduled.popleft()
+            self._integrate(t_c)
+            self._speed_cmd, self._yaw_rate_cmd = v, w
+        self._integrate(t_s)
+
+    def _integrate(self, t_s: float) -> None:
         dt_total = t_s - self._t_s
         if dt_total <= 0.0:
             return

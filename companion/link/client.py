@@ -17,7 +17,13 @@ What it does, as ArduPilot Rover expects of a companion computer:
 * downloads the mission with the mission protocol (``MISSION_REQUEST_LIST`` ->
   ``MISSION_COUNT`` -> ``MISSION_REQUEST_INT`` ... -> ``MISSION_ACK``), with
   per-item timeouts and retries, and again whenever ``MISSION_CURRENT.mission_id``
-  (or, from an autopilot that reports no id, the item count) changes;
+  (or, from an autopilot that reports no id, the item count) changes; a download
+  that ran out of retries is reported and started again (a lossy link);
+* measures the link's round trip with ``TIMESYNC`` (a request every
+  ``timesync_period_s``; the smallest of the last ``timesync_window`` round
+  trips, :attr:`AutopilotLink.round_trip_s`): half of it is the one-way delay
+  (:attr:`AutopilotLink.one_way_delay_s`) the companion predicts its pose over,
+  and the mission retry timeout follows it;
 * sends velocity + yaw-rate setpoints: ``SET_POSITION_TARGET_LOCAL_NED``, type
   mask 1511, ``MAV_FRAME_LOCAL_NED``. ArduPilot Rover reads only the length of
   (vx, vy) as the speed and the sign of vx as the direction when a yaw rate is
@@ -127,9 +133,27 @@ class LinkParams:
     )
     command_retries: int = param(5, doc="resends of a command before giving up", ge=0)
     mission_timeout_s: float = param(
-        1.0, doc="wait for a mission reply before re-requesting", unit="s", gt=0
+        1.0,
+        doc="wait for a mission reply before re-requesting (until the round trip is measured)",
+        unit="s",
+        gt=0,
     )
-    mission_retries: int = param(10, doc="re-requests of one mission step before giving up", ge=0)
+    mission_retries: int = param(
+        10, doc="re-requests of one mission step before the download starts again", ge=0
+    )
+    mission_timeout_min_s: float = param(
+        0.2,
+        doc="once the round trip is measured, a mission reply is waited for max(this, "
+        "3 x round trip) instead of mission_timeout_s",
+        unit="s",
+        gt=0,
+    )
+    timesync_period_s: float = param(
+        1.0, doc="TIMESYNC request period (measures the link's round trip)", unit="s", gt=0
+    )
+    timesync_window: int = param(
+        10, doc="TIMESYNC round trips kept; the link's round trip is their minimum", ge=1
+    )
     position_rate_hz: float = param(10.0, doc="GLOBAL_POSITION_INT rate requested", unit="Hz", gt=0)
     attitude_rate_hz: float = param(10.0, doc="ATTITUDE rate requested", unit="Hz", gt=0)
     status_rate_hz: float = param(
@@ -146,6 +170,7 @@ class Mission:
     items: tuple[MissionItem, ...]
     mission_id: int
     downloaded_s: float
+    started_s: float = math.nan  # when the download (its first attempt) started, s
 
 
 @dataclasses.dataclass(frozen=True)
@@ -256,7 +281,7 @@ class _PendingCommand:
 
 @dataclasses.dataclass
 class _Download:
-    started_s: float
+    started_s: float  # the first attempt's start (kept when a download starts again)
     count: int | None = None
     opaque_id: int = 0
     items: list[MissionItem] = dataclasses.field(default_factory=list)
@@ -312,6 +337,12 @@ class AutopilotLink:
         self._clock_offset_s: float | None = None
         self._offset_updated_s = 0.0
         self._last_boot_s: float | None = None
+        self._next_timesync_s = -math.inf
+        self._timesync_sent: dict[int, float] = {}  # ts1 (ns) -> sent at, s
+        self._round_trips: collections.deque[float] = collections.deque(
+            maxlen=params.timesync_window
+        )
+        self._failed_download_started_s: float | None = None
 
     # ------------------------------------------------------------------ queries
     @property
@@ -326,6 +357,21 @@ class AutopilotLink:
     @property
     def downloading(self) -> bool:
         return self._download is not None
+
+    @property
+    def round_trip_s(self) -> float | None:
+        """The link's round trip: the smallest of the recent ``TIMESYNC`` ones, s (None: unknown).
+
+        The smallest, as the least-delayed exchange: a reply waits up to one
+        :meth:`update` period to be read, which the minimum over the window drops.
+        """
+        return min(self._round_trips) if self._round_trips else None
+
+    @property
+    def one_way_delay_s(self) -> float | None:
+        """Half the round trip (the link taken as symmetric), s; None until measured."""
+        rtt = self.round_trip_s
+        return None if rtt is None else 0.5 * rtt
 
     def time_boot_ms(self, now_s: float) -> int:
         return int(max(0.0, now_s - self._start_s) * 1000.0) & 0xFFFFFFFF
@@ -379,9 +425,13 @@ class AutopilotLink:
                 else:
                     self._send_command(now_s, cmd)
         self._send_queued(now_s)
+        if self.connected and now_s >= self._next_timesync_s:
+            self._send_timesync(now_s)
         if self._download_wanted and self._download is None and self.connected:
             self._download_wanted = False
-            self._download = _Download(started_s=now_s)
+            started = self._failed_download_started_s
+            self._failed_download_started_s = None
+            self._download = _Download(started_s=now_s if started is None else started)
         if self._download is not None:
             self._mission_timer(now_s, self._download)
 
@@ -478,6 +528,31 @@ class AutopilotLink:
             int(msg.time_boot_ms),
         )
 
+    def _send_timesync(self, now_s: float) -> None:
+        ts1 = int(round(now_s * 1e9))
+        # requests unanswered for a window's length are taken as lost
+        horizon = now_s - self.params.timesync_period_s * self.params.timesync_window
+        for k in [k for k, sent in self._timesync_sent.items() if sent < horizon]:
+            del self._timesync_sent[k]
+        self._timesync_sent[ts1] = now_s
+        self._send(self.codec.mav.timesync_encode(0, ts1))
+        self._next_timesync_s = now_s + self.params.timesync_period_s
+
+    def _on_timesync(self, now_s: float, msg: Any) -> None:
+        if int(msg.tc1) == 0:
+            return  # a request from the autopilot, not a reply to ours
+        sent = self._timesync_sent.pop(int(msg.ts1), None)
+        if sent is None:
+            return  # not ours, or answered already
+        self._round_trips.append(max(0.0, now_s - sent))
+
+    def _mission_reply_timeout_s(self) -> float:
+        p = self.params
+        rtt = self.round_trip_s
+        if rtt is None:
+            return p.mission_timeout_s
+        return max(p.mission_timeout_min_s, 3.0 * rtt)
+
     def _on_home_position(self, now_s: float, msg: Any) -> None:
         self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
 
@@ -551,12 +626,15 @@ class AutopilotLink:
         self._download_wanted = True
 
     def _mission_timer(self, now_s: float, d: _Download) -> None:
-        if now_s - d.last_sent_s < self.params.mission_timeout_s:
+        if now_s - d.last_sent_s < self._mission_reply_timeout_s():
             return
         if d.attempts > self.params.mission_retries:
             step = "MISSION_COUNT" if d.count is None else f"item {len(d.items)}"
             self._download = None
             self.counters["mission_download_failures"] += 1
+            # start again from MISSION_REQUEST_LIST: the companion needs the mission
+            self._download_wanted = True
+            self._failed_download_started_s = d.started_s
             self._events.append(
                 MissionDownloadFailed(
                     now_s,
@@ -628,7 +706,7 @@ class AutopilotLink:
             )
         )
         mission_id = d.opaque_id or (self.reported_mission_id or 0)
-        self.mission = Mission(tuple(d.items), mission_id, now_s)
+        self.mission = Mission(tuple(d.items), mission_id, now_s, started_s=d.started_s)
         self._download = None
         self._events.append(MissionDownloaded(now_s, self.mission))
 
