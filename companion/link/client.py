@@ -141,10 +141,10 @@ class LinkParams:
     mission_retries: int = param(
         10, doc="re-requests of one mission step before the download starts again", ge=0
     )
-    mission_timeout_min_s: float = param(
-        0.2,
-        doc="once the round trip is measured, a mission reply is waited for max(this, "
-        "3 x round trip) instead of mission_timeout_s",
+    mission_timeout_margin_s: float = param(
+        0.25,
+        doc="once the round trip is measured, a mission reply is waited for this plus "
+        "2 x the round trip instead of mission_timeout_s",
         unit="s",
         gt=0,
     )
@@ -343,6 +343,8 @@ class AutopilotLink:
             maxlen=params.timesync_window
         )
         self._failed_download_started_s: float | None = None
+        self._read_since_s: float | None = None  # the update before this one: arrivals after it
+        self._last_update_s: float | None = None
 
     # ------------------------------------------------------------------ queries
     @property
@@ -362,8 +364,11 @@ class AutopilotLink:
     def round_trip_s(self) -> float | None:
         """The link's round trip: the smallest of the recent ``TIMESYNC`` ones, s (None: unknown).
 
-        The smallest, as the least-delayed exchange: a reply waits up to one
-        :meth:`update` period to be read, which the minimum over the window drops.
+        A reply read by :meth:`update` arrived after the update before it: its round
+        trip is counted from the request to that earlier update (a lower bound,
+        short by at most one update period; the time a reply waits to be read is
+        the caller's, not the link's). The smallest of the window: the
+        least-delayed exchange.
         """
         return min(self._round_trips) if self._round_trips else None
 
@@ -379,6 +384,7 @@ class AutopilotLink:
     # ------------------------------------------------------------------ main loop
     def update(self, now_s: float) -> list[Event]:
         """Read and handle everything that arrived, run timers; return the events."""
+        self._read_since_s, self._last_update_s = self._last_update_s, now_s
         for chunk in self.transport.read():
             for msg in self.codec.decode(chunk, end_of_datagram=self.transport.datagram):
                 self._handle(now_s, msg)
@@ -544,14 +550,15 @@ class AutopilotLink:
         sent = self._timesync_sent.pop(int(msg.ts1), None)
         if sent is None:
             return  # not ours, or answered already
-        self._round_trips.append(max(0.0, now_s - sent))
+        arrived_after = self._read_since_s if self._read_since_s is not None else now_s
+        self._round_trips.append(max(0.0, min(now_s, arrived_after) - sent))
 
     def _mission_reply_timeout_s(self) -> float:
         p = self.params
         rtt = self.round_trip_s
         if rtt is None:
             return p.mission_timeout_s
-        return max(p.mission_timeout_min_s, 3.0 * rtt)
+        return 2.0 * rtt + p.mission_timeout_margin_s
 
     def _on_home_position(self, now_s: float, msg: Any) -> None:
         self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
