@@ -16,6 +16,16 @@ takes the time (``now_s``) and does one control period's work:
    moment a person switches mode, nothing more is sent (hand back at once).
    A stop reason goes out once as ``STATUSTEXT`` and to the log.
 
+Link failsafe: when the autopilot's heartbeat has been silent for
+``link.autopilot_timeout_s`` (2 s) the link is lost and no setpoint is sent
+(the log says so; ArduPilot Rover keeps the last GUIDED setpoint 3 s, then
+stops). When heartbeats return, setpoints resume only once the autopilot is
+armed and in GUIDED again, a position fix received after the return has been
+used by the pose filter, and the mission held is the one the autopilot reports
+(a ``MISSION_CURRENT`` received after the return; if its ``mission_id`` changed
+meanwhile, the new mission downloaded and loaded); the static planner then
+replans from the current pose.
+
 Faults: every stage (the link, mission loading, a scan into the obstacle map, the
 pose filter, the obstacle query, the supervisor and the backends it calls, the
 setpoint) runs guarded. An exception in one does not leave :meth:`Companion.step`:
@@ -44,7 +54,7 @@ import numpy as np
 from companion.avoid.backend import VOBackend
 from companion.config import Config
 from companion.estimate.obstacles import ObstacleMap
-from companion.estimate.pose import PoseEstimate, PoseFilter
+from companion.estimate.pose import PoseEstimate, PoseFilter, UpdateStatus
 from companion.estimate.scan import ObstacleDistanceScan, scan_to_points
 from companion.estimate.seen import SeenSpace
 from companion.geodesy import LocalFrame, yaw_ned_to_enu
@@ -71,9 +81,32 @@ from companion.supervisor import (
     WorldView,
 )
 
-__all__ = ["Companion"]
+__all__ = ["Companion", "LinkFailsafe"]
 
 log = logging.getLogger("companion")
+
+#: pose-filter outcomes that count as a position used
+_POSITION_USED = (UpdateStatus.ACCEPTED, UpdateStatus.INITIALIZED, UpdateStatus.RELOCATED)
+
+
+@dataclasses.dataclass
+class LinkFailsafe:
+    """The link to the autopilot was lost: no setpoints until it is back and fresh.
+
+    Attributes
+    ----------
+    lost_s : when the loss was noticed (the caller's clock), s
+    silent_s : heartbeat silence at that moment, s
+    driving : the companion was driving when the link was lost
+    back_s : when heartbeats returned, s (None while still lost)
+    waiting : what the resume still waits for, as last logged
+    """
+
+    lost_s: float
+    silent_s: float
+    driving: bool = False
+    back_s: float | None = None
+    waiting: tuple[str, ...] = ()
 
 
 class Companion:
@@ -144,6 +177,7 @@ class Companion:
         self._used_fix = None
         self._used_attitude = None
         self._cmd = (0.0, 0.0)
+        self._sent_s = -math.inf  # when the last setpoint went out
         self._engaged_once = False
         self._engage_sent_s = -math.inf
         self._last_text: tuple[str, float] = ("", -math.inf)
@@ -154,12 +188,25 @@ class Companion:
         self._fault_logged: dict[tuple, list] = {}  # error -> [last logged s, repeats since]
         self._pending_mission = None  # a downloaded mission not loaded yet (its load raised)
         self._last_obstacles: tuple = ()
+        #: the link failsafe in force (None: the link is up, or was never there)
+        self.link_failsafe: LinkFailsafe | None = None
+        self._fix_used_s = -math.inf  # when a position fix was last used by the filter
+        #: (lost_s, back_s, resumed_s) of every link loss the companion resumed from
+        self.link_losses: list[tuple[float, float, float]] = []
 
     # ------------------------------------------------------------------ state
     @property
     def engaged(self) -> bool:
-        """The autopilot is armed and in GUIDED: the companion drives."""
-        return bool(self.link.armed) and self.link.mode == RoverMode.GUIDED
+        """The autopilot is armed and in GUIDED and the link is up: the companion drives.
+
+        False while the link failsafe is in force (see the module docstring).
+        """
+        return (
+            self.link_failsafe is None
+            and self.link.connected
+            and bool(self.link.armed)
+            and self.link.mode == RoverMode.GUIDED
+        )
 
     @property
     def estimate(self) -> PoseEstimate:
@@ -178,6 +225,8 @@ class Companion:
         checkpoint = self.filter.checkpoint()
         if not self._guarded("pose_filter", now_s, self._fuse, now_s)[0]:
             self.filter.restore(checkpoint)  # no half-done update: the state before it
+        if self.link_failsafe is not None:
+            self._guarded("link failsafe", now_s, self._link_resume, now_s)
         est = self.filter.estimate
         ok, obstacles = self._guarded("obstacle_query", now_s, self._obstacles, now_s)
         if ok:
@@ -208,10 +257,17 @@ class Companion:
 
     def _command(self, now_s: float, decision: Decision) -> None:
         engaged = self.engaged
+        fs = self.link_failsafe
         if engaged:
             self.link.send_velocity_yaw_rate(now_s, decision.speed_m_s, decision.yaw_rate_rad_s)
             self._cmd = (decision.speed_m_s, decision.yaw_rate_rad_s)
+            self._sent_s = now_s
             self.filter.set_commands(*self._cmd)
+        elif fs is not None and fs.driving:
+            # the link is lost while driving: the autopilot holds the last setpoint for its
+            # timeout, then stops; predict that (not the last speed for ever)
+            if now_s - self._sent_s > self.config.link.autopilot_setpoint_timeout_s:
+                self.filter.set_commands(0.0, 0.0)
         else:
             # somebody else drives: no setpoint, and no command to predict with
             self.filter.set_commands(None, None)
@@ -277,8 +333,29 @@ class Companion:
     def _on_event(self, now_s: float, event) -> None:
         if isinstance(event, AutopilotFound):
             log.info("t=%.2f autopilot %d/%d found", now_s, event.system_id, event.component_id)
+            fs = self.link_failsafe
+            if fs is not None:
+                fs.back_s = now_s
+                log.info(
+                    "t=%.2f autopilot link back after %.1f s: resuming once armed in GUIDED, "
+                    "with a fresh position and the current mission",
+                    now_s,
+                    now_s - fs.lost_s + fs.silent_s,
+                )
         elif isinstance(event, AutopilotLost):
-            log.warning("t=%.2f autopilot silent for %.1f s", now_s, event.silent_s)
+            fs = self.link_failsafe
+            if fs is None:
+                self.link_failsafe = LinkFailsafe(
+                    lost_s=now_s, silent_s=event.silent_s, driving=self._was_engaged
+                )
+            else:
+                fs.back_s, fs.waiting = None, ()  # lost again before it resumed
+            self._say(
+                now_s,
+                f"companion: autopilot link lost (no heartbeat for {event.silent_s:.1f} s): "
+                "setpoints stop",
+                mavlink.MAV_SEVERITY_WARNING,
+            )
         elif isinstance(event, ModeChanged):
             log.info(
                 "t=%.2f mode %s%s",
@@ -293,6 +370,42 @@ class Companion:
             log.warning("t=%.2f mission download failed: %s", now_s, event.reason)
         elif isinstance(event, ScanReceived):
             self._on_scan(now_s, event.scan)
+
+    def _link_resume(self, now_s: float) -> None:
+        """Clear the link failsafe once everything the resume needs is fresh."""
+        fs = self.link_failsafe
+        if fs is None or fs.back_s is None or not self.link.connected:
+            return
+        link = self.link
+        waits = []
+        if not (link.armed and link.mode == RoverMode.GUIDED):
+            waits.append("armed in GUIDED")
+        if self._fix_used_s < fs.back_s:
+            waits.append("a fresh position")
+        if link.mission_current_rx_s < fs.back_s:
+            waits.append("the autopilot's mission id")
+        elif not self._mission_current():
+            waits.append("the new mission")
+        if waits:
+            if tuple(waits) != fs.waiting:
+                fs.waiting = tuple(waits)
+                log.info("t=%.2f link back, waiting for %s", now_s, ", ".join(waits))
+            return
+        self.link_failsafe = None
+        self.link_losses.append((fs.lost_s, fs.back_s, now_s))
+        self.static_backend.request_replan("the link is back")  # from the pose as it is now
+        self._say(
+            now_s,
+            f"companion: link back, driving again (lost for {now_s - fs.lost_s + fs.silent_s:.1f} s)",
+            mavlink.MAV_SEVERITY_NOTICE,
+        )
+
+    def _mission_current(self) -> bool:
+        """The route in use is the mission the autopilot reports (downloaded, loaded)."""
+        link = self.link
+        if not link.mission_up_to_date or self._pending_mission is not None:
+            return False
+        return self.route is None or self.route.mission_id == link.mission.mission_id
 
     def _load_pending(self, now_s: float) -> None:
         self._load_mission(now_s, self._pending_mission)
@@ -345,7 +458,8 @@ class Companion:
         if fix is not None and fix is not self._used_fix and self.frame is not None:
             self._used_fix = fix
             e, n = self.frame.to_enu(fix.lat_deg, fix.lon_deg)
-            f.update_position(fix.t_s, float(e), float(n))
+            if f.update_position(fix.t_s, float(e), float(n)) in _POSITION_USED:
+                self._fix_used_s = now_s
             f.update_velocity(fix.t_s, fix.east_speed_m_s, fix.north_speed_m_s)
         att = link.attitude
         if att is not None and att is not self._used_attitude:
@@ -402,6 +516,8 @@ class Companion:
             self.link.arm(now_s)
 
     def _report_stop(self, now_s: float, decision: Decision) -> None:
+        if self.link_failsafe is not None:
+            return  # nothing is sent meanwhile; the failsafe says what it waits for
         reason = decision.stop_reason or decision.warning
         if reason is None:
             self._last_text = ("", -math.inf)

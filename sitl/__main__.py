@@ -87,10 +87,26 @@ def build_parser() -> argparse.ArgumentParser:
         help="a GPS dropout (repeatable): from START s of simulated time for DURATION s, no "
         "new position fix and no GLOBAL_POSITION_INT, GPS_RAW_INT or LOCAL_POSITION_NED",
     )
+    p.add_argument(
+        "--link-outage",
+        action="append",
+        default=[],
+        metavar="START:DURATION",
+        help="a link outage (repeatable): from START s of simulated time for DURATION s the "
+        "outage endpoints (default: the companion's) hear nothing and send nothing",
+    )
+    p.add_argument(
+        "--link-outage-endpoint",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="an endpoint a link outage silences (repeatable; gcs, companion, endpoint1, ...; "
+        "default companion)",
+    )
     return p
 
 
-def _dropouts(values: list[str]) -> tuple[tuple[float, float], ...]:
+def _dropouts(values: list[str], field: str = "gps_dropout") -> tuple[tuple[float, float], ...]:
     """``["12:2", "30:0.5"]`` -> ``((12.0, 2.0), (30.0, 0.5))``; SettingsError when malformed."""
     out = []
     for v in values:
@@ -100,7 +116,7 @@ def _dropouts(values: list[str]) -> tuple[tuple[float, float], ...]:
                 raise ValueError
             pair = (float(start), float(duration))
         except ValueError:
-            raise SettingsError("gps_dropout", f"needs START:DURATION in s, got {v!r}") from None
+            raise SettingsError(field, f"needs START:DURATION in s, got {v!r}") from None
         out.append(pair)
     return tuple(out)
 
@@ -134,6 +150,8 @@ def main(argv: list[str] | None = None) -> int:
             ready_after_s=args.ready_after_s,
             record_trace=args.trace is not None,
             gps_dropouts_s=_dropouts(args.gps_dropout),
+            link_outages_s=_dropouts(args.link_outage, "link_outage"),
+            link_outage_endpoints=tuple(args.link_outage_endpoint) or ("companion",),
         )
         if args.speedup <= 0:
             raise SettingsError("speedup", f"must be > 0, got {args.speedup:g}")

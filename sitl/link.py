@@ -159,6 +159,9 @@ class Endpoint:
         self.next_due_s: dict[str, float] = {k: 0.0 for k in self.intervals_s}
         self.packets_in = 0
         self.packets_out = 0
+        #: a link outage (``SimOptions.link_outages_s``): nothing is read or sent
+        self.muted = False
+        self.packets_muted = 0  # packets not sent or not heard because of an outage
 
     def set_interval(self, name: str, interval_s: float, t_s: float) -> None:
         """Stream ``name`` every ``interval_s`` (0 stops it), from ``t_s`` on."""
@@ -169,16 +172,25 @@ class Endpoint:
         self.set_interval(name, self.defaults_s.get(name, 0.0), t_s)
 
     def send(self, msg) -> None:
+        if self.muted:
+            self.packets_muted += 1
+            return
         self.transport.write(self.codec.encode(msg))
         self.packets_out += 1
 
     def send_raw(self, data: bytes) -> None:
+        if self.muted:
+            self.packets_muted += 1
+            return
         self.transport.write(bytes(data))
         self.packets_out += 1
 
     def receive(self) -> list:
         out = []
         for chunk in self.transport.read():
+            if self.muted:  # lost on the way: never decoded, never answered
+                self.packets_muted += 1
+                continue
             out.extend(self.codec.decode(chunk, end_of_datagram=self.datagram))
         self.packets_in += len(out)
         return out

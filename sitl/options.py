@@ -118,6 +118,18 @@ class SimOptions:
         unit="s",
         ge=0,
     )
+    link_outages_s: tuple[tuple[float, float], ...] = param(
+        (),
+        doc="link outages as (start, duration) pairs: the endpoints named in "
+        "link_outage_endpoints hear nothing and send nothing (no HEARTBEAT either) from start "
+        "for duration",
+        unit="s",
+        ge=0,
+    )
+    link_outage_endpoints: tuple[str, ...] = param(
+        ("companion",),
+        doc="endpoints a link outage silences (by name; empty: every endpoint)",
+    )
 
     def __post_init__(self) -> None:
         check_ranges(self)
@@ -128,11 +140,12 @@ class SimOptions:
                 raise SettingsError("mode", f"not a Rover mode number: {self.mode!r}") from None
         if self.mode is Mode.INITIALISING:
             raise SettingsError("mode", "INITIALISING cannot be requested")
-        for i, pair in enumerate(self.gps_dropouts_s):
-            if len(pair) != 2 or not all(math.isfinite(float(v)) for v in pair):
-                raise SettingsError(
-                    f"gps_dropouts_s[{i}]", f"needs (start, duration), finite, got {pair!r}"
-                )
+        for name in ("gps_dropouts_s", "link_outages_s"):
+            for i, pair in enumerate(getattr(self, name)):
+                if len(pair) != 2 or not all(math.isfinite(float(v)) for v in pair):
+                    raise SettingsError(
+                        f"{name}[{i}]", f"needs (start, duration), finite, got {pair!r}"
+                    )
         if self.mission_timeout_s <= self.mission_resend_s:
             raise SettingsError(
                 "mission_timeout_s",

@@ -329,6 +329,11 @@ class Simulator:
     def step(self) -> None:
         """Advance one physics step: read endpoints, control, integrate, check, publish."""
         t0 = self.t_s
+        if self.options.link_outages_s:
+            out = self.link_out(t0)
+            names = self.options.link_outage_endpoints
+            for ep in self.endpoints.values():
+                ep.muted = out and (not names or ep.name in names)
         for ep in list(self.endpoints.values()):
             for msg in ep.receive():
                 self._receive(ep, msg, t0)
@@ -405,6 +410,7 @@ class Simulator:
             "packets_in": sum(ep.packets_in for ep in self.endpoints.values()),
             "packets_out": sum(ep.packets_out for ep in self.endpoints.values()),
             "packets_dropped": dropped,
+            "packets_muted": sum(ep.packets_muted for ep in self.endpoints.values()),
             "bad_frames": sum(ep.codec.bad_frames for ep in self.endpoints.values()),
             "unknown_frames": sum(ep.codec.unknown_frames for ep in self.endpoints.values()),
             "handler_errors": self.handler_errors,
@@ -1148,6 +1154,10 @@ class Simulator:
     def gps_out(self, t_s: float) -> bool:
         """Is ``t_s`` inside one of the options' GPS dropouts (``gps_dropouts_s``)?"""
         return any(t0 <= t_s < t0 + d for t0, d in self.options.gps_dropouts_s)
+
+    def link_out(self, t_s: float) -> bool:
+        """Is ``t_s`` inside one of the options' link outages (``link_outages_s``)?"""
+        return any(t0 <= t_s < t0 + d for t0, d in self.options.link_outages_s)
 
     def _publish(self, t_s: float, centres) -> None:
         self._built = {}

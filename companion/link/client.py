@@ -120,7 +120,19 @@ class LinkParams:
     )
     heartbeat_period_s: float = param(1.0, doc="own HEARTBEAT period", unit="s", gt=0, le=5)
     autopilot_timeout_s: float = param(
-        3.0, doc="autopilot heartbeat silence after which the link is lost", unit="s", gt=0
+        2.0,
+        doc="autopilot heartbeat silence after which the link is lost (the companion's link "
+        "failsafe: no setpoints until it is back)",
+        unit="s",
+        gt=0,
+    )
+    autopilot_setpoint_timeout_s: float = param(
+        3.0,
+        doc="the autopilot's own setpoint timeout: it holds the last velocity setpoint this "
+        "long, then stops (ArduPilot Rover: fixed 3 s); the pose filter predicts so while the "
+        "link is lost",
+        unit="s",
+        gt=0,
     )
     command_timeout_s: float = param(
         1.0, doc="wait for COMMAND_ACK before resending", unit="s", gt=0
@@ -289,6 +301,9 @@ class AutopilotLink:
         self.mode: int | None = None
         self.armed: bool | None = None
         self.position: PositionFix | None = None
+        #: when the last position fix and MISSION_CURRENT arrived (the caller's clock), s
+        self.position_rx_s: float = -math.inf
+        self.mission_current_rx_s: float = -math.inf
         self.attitude: AttitudeSample | None = None
         self.home: tuple[float, float, float] | None = None
         self.mission: Mission | None = None
@@ -326,6 +341,22 @@ class AutopilotLink:
     @property
     def downloading(self) -> bool:
         return self._download is not None
+
+    @property
+    def mission_up_to_date(self) -> bool:
+        """The mission held is the one the autopilot's last ``MISSION_CURRENT`` names.
+
+        False with no mission, while a download is under way or due, or when the
+        reported ``mission_id`` (from an autopilot that reports none: the item count)
+        differs from the held mission's.
+        """
+        m = self.mission
+        if m is None or self._download is not None or self._download_wanted:
+            return False
+        if self.reported_mission_id:
+            return self.reported_mission_id == m.mission_id
+        total = self.reported_mission_total
+        return not total or total == len(m.items) - 1
 
     def time_boot_ms(self, now_s: float) -> int:
         return int(max(0.0, now_s - self._start_s) * 1000.0) & 0xFFFFFFFF
@@ -459,6 +490,7 @@ class AutopilotLink:
 
     def _on_global_position_int(self, now_s: float, msg: Any) -> None:
         hdg = None if msg.hdg == 65535 else math.radians(msg.hdg / 100.0)
+        self.position_rx_s = now_s
         self.position = PositionFix(
             t_s=self.autopilot_time(now_s, int(msg.time_boot_ms)),
             lat_deg=msg.lat * 1e-7,
@@ -498,6 +530,7 @@ class AutopilotLink:
 
     def _on_mission_current(self, now_s: float, msg: Any) -> None:
         self.mission_seq = int(msg.seq)
+        self.mission_current_rx_s = now_s
         mission_id = int(getattr(msg, "mission_id", 0))
         total = int(getattr(msg, "total", 0))
         changed = False

@@ -30,7 +30,7 @@ from companion.scenario import Scenario
 from sitl import SimOptions, Simulator
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "sitl"))
-from _sitl_helpers import Peer, Process  # noqa: E402
+from _sitl_helpers import MissionClient, Peer, Process  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIOS = REPO / "configs" / "scenarios"
@@ -139,6 +139,20 @@ class TapTransport:
         ]
 
 
+class RigPeer(Peer):
+    """The rig's ground station: waiting for a reply steps the whole rig (companion too)."""
+
+    def __init__(self, transport, rig: LockstepRig):
+        super().__init__(transport)
+        self.rig = rig
+
+    def now(self) -> float:
+        return self.rig.sim.t_s
+
+    def wait(self) -> None:
+        self.rig.step()
+
+
 class LockstepRig:
     """Simulator + companion (+ ground station) on pipes, on the simulator's clock.
 
@@ -171,16 +185,33 @@ class LockstepRig:
         self.app = Companion(mine, config=self.config, engage=engage, start_s=0.0)
         gcs_mine, gcs_theirs = pipe("gcs")
         self.sim.add_endpoint("gcs", gcs_theirs)
-        self.gcs = Peer(gcs_mine)  # system 255, component 190; polled each step
+        self.gcs = RigPeer(gcs_mine, self)  # system 255, component 190; polled each step
         self.control_steps = max(1, round(1.0 / (self.config.loop.rate_hz * physics_dt_s)))
         self.control_period_s = self.control_steps * physics_dt_s
         self.decisions = []  # (t_s, Decision, engaged)
+
+    def restart_companion(self, *, engage: bool = False) -> Companion:
+        """A new companion process on the same autopilot link (the old one is gone).
+
+        The simulator's companion endpoint gets a new pipe (as a UDP endpoint would
+        learn the new process's port from its first datagram); nothing the old
+        companion sent is delivered any more, and it is not stepped again.
+        """
+        mine, theirs = pipe("companion")
+        self.tap = TapTransport(theirs, clock=lambda: self.sim.t_s)
+        self.sim.endpoints["companion"].transport = self.tap
+        self.app = Companion(mine, config=self.config, engage=engage, start_s=self.sim.t_s)
+        return self.app
+
+    def upload_mission(self, items) -> object:
+        """The ground station uploads ``items`` (stepping the rig meanwhile); the MISSION_ACK."""
+        return MissionClient(self.gcs).upload(list(items))
 
     def step(self) -> None:
         """One physics step, the companion's step when due, the ground station's inbox."""
         sim = self.sim
         sim.step()
-        if sim.steps % self.control_steps == 0:
+        if self.app is not None and sim.steps % self.control_steps == 0:
             d = self.app.step(sim.t_s)
             self.decisions.append((sim.t_s, d, self.app.engaged))
             if sim.steps % (100 * self.control_steps) == 0:
