@@ -26,6 +26,7 @@ from companion.app import Companion
 from companion.config import Config
 from companion.link.codec import Codec, mavlink
 from companion.link.transport import pipe
+from companion.missions import scenario_to_items
 from companion.scenario import Scenario
 from sitl import SimOptions, Simulator
 
@@ -35,6 +36,21 @@ from _sitl_helpers import MissionClient, Peer, Process  # noqa: E402
 REPO = Path(__file__).resolve().parents[2]
 SCENARIOS = REPO / "configs" / "scenarios"
 M = mavlink
+
+
+def scenario_mission(scenario: Scenario, *, widths_m=None, plain: bool = False) -> list:
+    """A scenario's mission items, with other corridor widths, or plain (no width items).
+
+    ``plain``: home and the waypoints only, as a ground station that knows nothing of
+    corridor items uploads them (the companion then takes ``mission.default_width_m``).
+    """
+    if widths_m is not None:
+        mission = dataclasses.replace(scenario.mission, widths_m=tuple(widths_m))
+        scenario = dataclasses.replace(scenario, mission=mission)
+    items = scenario_to_items(scenario)
+    if plain:
+        items = [it for it in items if it.command != M.MAV_CMD_DO_SEND_SCRIPT_MESSAGE]
+    return [dataclasses.replace(it, seq=i) for i, it in enumerate(items)]
 
 
 class Proc(Process):
