@@ -191,6 +191,7 @@ class Companion:
         #: the link failsafe in force (None: the link is up, or was never there)
         self.link_failsafe: LinkFailsafe | None = None
         self._fix_used_s = -math.inf  # when a position fix was last used by the filter
+        self._announce_plan = False  # log the next plan (the first on a mission, after a loss)
         #: (lost_s, back_s, resumed_s) of every link loss the companion resumed from
         self.link_losses: list[tuple[float, float, float]] = []
 
@@ -249,6 +250,9 @@ class Companion:
             decision = self._safe_stop(view, self._step_faults[0])
         if decision.replanned:
             self._guarded("report", now_s, self._report_plan, now_s)
+            if self._announce_plan:
+                self._announce_plan = False
+                self._guarded("report", now_s, self._report_first_plan, now_s, est)
         self._guarded("engage", now_s, self._maybe_engage, now_s, est)
         self._guarded("setpoint", now_s, self._command, now_s, decision)
         self._guarded("report", now_s, self._report_stop, now_s, decision)
@@ -394,6 +398,7 @@ class Companion:
         self.link_failsafe = None
         self.link_losses.append((fs.lost_s, fs.back_s, now_s))
         self.static_backend.request_replan("the link is back")  # from the pose as it is now
+        self._announce_plan = True
         self._say(
             now_s,
             f"companion: link back, driving again (lost for {now_s - fs.lost_s + fs.silent_s:.1f} s)",
@@ -435,6 +440,7 @@ class Companion:
         self.frame = frame
         route = MissionRoute(waypoints_m=waypoints, widths_m=widths, mission_id=mission.mission_id)
         self._set_route(route)
+        self._announce_plan = True
         log.info(
             "t=%.2f mission %d: %d waypoints, widths %s m",
             now_s,
@@ -530,6 +536,20 @@ class Companion:
             severity = mavlink.MAV_SEVERITY_WARNING if loud else mavlink.MAV_SEVERITY_INFO
             self._say(now_s, f"companion: {reason}", severity)
         self._last_text = (reason, now_s)
+
+    def _report_first_plan(self, now_s: float, est: PoseEstimate) -> None:
+        """The first plan on a mission (or after the link came back), in the log."""
+        result = self.static_backend.result
+        if result is None or not result.ok or self.route is None:
+            return
+        log.info(
+            "t=%.2f planned on mission %d from (%.1f, %.1f) m: %.0f m to the goal",
+            now_s,
+            self.route.mission_id,
+            est.x_m,
+            est.y_m,
+            result.trajectory.length_m,
+        )
 
     def _report_plan(self, now_s: float) -> None:
         """A new plan that leads back into free space (an escape) is said, once."""

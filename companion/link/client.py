@@ -274,6 +274,7 @@ class _Download:
     items: list[MissionItem] = dataclasses.field(default_factory=list)
     last_sent_s: float = -math.inf
     attempts: int = 0
+    reported_id: int = 0  # MISSION_CURRENT.mission_id when the download began
 
 
 class AutopilotLink:
@@ -412,7 +413,7 @@ class AutopilotLink:
         self._send_queued(now_s)
         if self._download_wanted and self._download is None and self.connected:
             self._download_wanted = False
-            self._download = _Download(started_s=now_s)
+            self._download = _Download(started_s=now_s, reported_id=self.reported_mission_id or 0)
         if self._download is not None:
             self._mission_timer(now_s, self._download)
 
@@ -533,6 +534,8 @@ class AutopilotLink:
         self.mission_current_rx_s = now_s
         mission_id = int(getattr(msg, "mission_id", 0))
         total = int(getattr(msg, "total", 0))
+        if total == 0xFFFF:
+            total = 0  # UINT16_MAX: no mission (home only)
         changed = False
         if mission_id:
             changed = self.mission is not None and mission_id != self.mission.mission_id
@@ -660,10 +663,14 @@ class AutopilotLink:
                 mavlink.MAV_MISSION_TYPE_MISSION,
             )
         )
-        mission_id = d.opaque_id or (self.reported_mission_id or 0)
+        # the id of what was downloaded: MISSION_COUNT's opaque_id, else the id reported
+        # when the download began (one reported since may name a mission uploaded meanwhile)
+        mission_id = d.opaque_id or d.reported_id
         self.mission = Mission(tuple(d.items), mission_id, now_s)
         self._download = None
         self._events.append(MissionDownloaded(now_s, self.mission))
+        if self.reported_mission_id and self.reported_mission_id != mission_id:
+            self._download_wanted = True  # changed during the download: fetch the new one
 
     # ------------------------------------------------------------------ commands
     def _request_streams(self, now_s: float) -> None:
