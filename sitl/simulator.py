@@ -329,11 +329,7 @@ class Simulator:
     def step(self) -> None:
         """Advance one physics step: read endpoints, control, integrate, check, publish."""
         t0 = self.t_s
-        if self.options.link_outages_s:
-            out = self.link_out(t0)
-            names = self.options.link_outage_endpoints
-            for ep in self.endpoints.values():
-                ep.muted = out and (not names or ep.name in names)
+        self._mute(t0)  # what arrived during an outage is lost
         for ep in list(self.endpoints.values()):
             for msg in ep.receive():
                 self._receive(ep, msg, t0)
@@ -349,6 +345,7 @@ class Simulator:
             t1, self.dt_s, veh.x_m, veh.y_m, veh.heading_rad, veh.speed_m_s, a_t, a_r, centres
         )
         self._record_trace(centres)
+        self._mute(t1)  # and nothing is sent during one
         for prot in self.protocols.values():
             prot.update(t1)
         self._publish(t1, centres)
@@ -1154,6 +1151,15 @@ class Simulator:
     def gps_out(self, t_s: float) -> bool:
         """Is ``t_s`` inside one of the options' GPS dropouts (``gps_dropouts_s``)?"""
         return any(t0 <= t_s < t0 + d for t0, d in self.options.gps_dropouts_s)
+
+    def _mute(self, t_s: float) -> None:
+        """Silence the outage endpoints (``link_outage_endpoints``) while ``t_s`` is in one."""
+        if not self.options.link_outages_s:
+            return
+        out = self.link_out(t_s)
+        names = self.options.link_outage_endpoints
+        for ep in self.endpoints.values():
+            ep.muted = out and (not names or ep.name in names)
 
     def link_out(self, t_s: float) -> bool:
         """Is ``t_s`` inside one of the options' link outages (``link_outages_s``)?"""

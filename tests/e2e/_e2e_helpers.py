@@ -16,8 +16,12 @@ unchanged).
 
 from __future__ import annotations
 
+import csv
 import dataclasses
+import json
+import os
 import re
+import signal
 import sys
 import time
 from pathlib import Path
@@ -257,3 +261,116 @@ class LockstepRig:
             )  # fmt: skip
         else:
             raise ValueError(f"unknown way to set the mode: {via!r}")
+
+
+# ---------------------------------------------------------------------------- real time
+
+MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
+
+
+def log_time(line: str) -> float:
+    """The ``t=`` of a companion log line: its monotonic clock (``time.monotonic()`` here)."""
+    return float(re.search(r"t=(-?\d+\.\d+)", line).group(1))
+
+
+def _start_sitl(procs: Processes, scenario_path: Path, tmp_path: Path, *extra: str):
+    report, trace = tmp_path / "report.json", tmp_path / "trace.csv"
+    sitl = procs.start(
+        "sitl",
+        [
+            sys.executable, "-m", "sitl", "--scenario", str(scenario_path),
+            "--gcs", "udpin:127.0.0.1:0", "--companion", "udpin:127.0.0.1:0",
+            "--speedup", "1", "--until-goal", "--duration-s", "150",
+            "--report", str(report), "--trace", str(trace), *extra,
+        ],
+    )  # fmt: skip
+    sitl.wait_ready()
+    return sitl, time.monotonic(), report, trace  # simulated time 0, near enough
+
+
+def _finish_sitl(procs: Processes, sitl, report: Path, trace: Path) -> tuple[dict, list]:
+    rc = sitl.wait_exit(180)  # --until-goal: it stops at the goal
+    if rc != 0:
+        raise AssertionError(f"sitl exited with {rc}\n{procs.output()}")
+    with trace.open() as fh:
+        rows = [(float(r["t_s"]), float(r["speed_m_s"])) for r in csv.DictReader(fh)]
+    return json.loads(report.read_text()), rows
+
+
+def realtime_restart(procs: Processes, tmp_path: Path, scenario_path: Path, *, kill_after_s=8.0):
+    """``python -m sitl --speedup 1``, MAVProxy uploads the plain WPL, ``companion run
+    --engage``; ``kill -9`` it ``kill_after_s`` after it engaged; ``companion run`` (no
+    ``--engage``) again. Returns the figures, the simulator's report and truth trace rows."""
+    from companion.missions import save_wpl
+    from companion.scenario import load_scenario
+
+    scenario = load_scenario(scenario_path)
+    wpl = save_wpl(scenario_mission(scenario, plain=True), tmp_path / "plain.waypoints")
+    sitl, t0, report, trace = _start_sitl(procs, scenario_path, tmp_path)
+    connect = f"udpout:127.0.0.1:{sitl.port('companion')}"
+    run = [sys.executable, "-m", "companion", "run", "--connect", connect]
+    first = procs.start("companion-1", [*run, "--engage"])
+    first.wait_output(r"mission has no waypoint after home", 30)
+    mavproxy = procs.start(
+        "mavproxy",
+        [
+            sys.executable, str(MAVPROXY), f"--master=udpout:127.0.0.1:{sitl.port('gcs')}",
+            "--target-system=1", "--target-component=1", "--non-interactive", "--no-state",
+            f"--state-basedir={tmp_path}", "--cmd", f"wp load {wpl.name}",
+        ],
+        cwd=tmp_path,
+    )  # fmt: skip
+    mavproxy.wait_output(r"Got MISSION_ACK: TYPE_MISSION: ACCEPTED", 40)
+    line = first.wait_output(r"mission \d+: \d+ waypoints, widths 10(, 10)* m", 20)
+    mission_id = int(re.search(r"mission (\d+):", line).group(1))
+    first.wait_output(r"engaged: armed and GUIDED, driving", 20)
+    time.sleep(kill_after_s)
+    os.kill(first.proc.pid, signal.SIGKILL)
+    killed_rc = first.proc.wait(10)
+    t_kill = time.monotonic()
+    second = procs.start("companion-2", run)  # no --engage
+    found = second.wait_output(r"autopilot 1/1 found", 30)
+    engaged = second.wait_output(r"engaged: armed and GUIDED, driving", 30)
+    planned = second.wait_output(rf"planned on mission {mission_id} from", 30)
+    rep, rows = _finish_sitl(procs, sitl, report, trace)
+    second.wait_output(r"companion: goal reached", 10)
+    t_sim_kill = t_kill - t0
+    near = [v for t, v in rows if abs(t - t_sim_kill) <= 0.5]
+    return {
+        "mission_id": mission_id,
+        "killed_rc": killed_rc,
+        "first_said_goodbye": "companion: stopped" in first.all_output(),
+        "kill_sim_s": t_sim_kill,
+        "speed_at_kill_m_s": min(near) if near else None,
+        "start_to_found_s": log_time(found) - t_kill,
+        "start_to_engaged_s": log_time(engaged) - t_kill,
+        "start_to_planned_s": log_time(planned) - t_kill,
+    }, rep
+
+
+def realtime_link_outage(
+    procs: Processes, tmp_path: Path, scenario_path: Path, *, start_s=12.0, duration_s=4.0
+):
+    """``python -m sitl --speedup 1 --preload-mission --link-outage START:DURATION`` and
+    ``companion run --engage``. Returns the figures (times from the outage's start, s)
+    and the simulator's report."""
+    sitl, t0, report, trace = _start_sitl(
+        procs, scenario_path, tmp_path, "--preload-mission", "--link-outage",
+        f"{start_s:g}:{duration_s:g}",
+    )  # fmt: skip
+    connect = f"udpout:127.0.0.1:{sitl.port('companion')}"
+    comp = procs.start(
+        "companion", [sys.executable, "-m", "companion", "run", "--connect", connect, "--engage"]
+    )
+    comp.wait_output(r"engaged: armed and GUIDED, driving", 30)
+    lost = comp.wait_output(r"autopilot link lost \(no heartbeat for", start_s + 20)
+    back = comp.wait_output(r"autopilot link back after", duration_s + 20)
+    again = comp.wait_output(r"link back, driving again", 20)
+    rep, _ = _finish_sitl(procs, sitl, report, trace)
+    t_out = t0 + start_s
+    return {
+        "lost_after_s": log_time(lost) - t_out,
+        "back_after_end_s": log_time(back) - (t_out + duration_s),
+        "resumed_after_back_s": log_time(again) - log_time(back),
+        "resume_log": comp.all_output(),
+    }, rep
