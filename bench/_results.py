@@ -43,18 +43,33 @@ def machine_line() -> str:
     )
 
 
-def write_section(name: str, title: str, body: str) -> None:
-    """Print ``body`` and store it as section ``name`` of bench/RESULTS.md."""
-    text = f"## {title}\n\n{machine_line()}\n\n{body.strip()}\n"
+def write_section(
+    name: str, title: str, body: str, *, level: int = 2, parent: str | None = None
+) -> None:
+    """Print ``body`` and store it as section ``name`` of bench/RESULTS.md.
+
+    ``level``: the heading level of ``title`` (2: ``##``). ``parent``: a ``##`` heading
+    the section belongs under; a new section goes at the end of the parent's part (the
+    parent heading is added at the end of the file when missing).
+    """
+    text = f"{'#' * level} {title}\n\n{machine_line()}\n\n{body.strip()}\n"
     print(text)
     old = RESULTS.read_text() if RESULTS.exists() else HEADER
     block = f"<!-- BEGIN {name} -->\n{text}<!-- END {name} -->"
     pattern = re.compile(
         rf"<!-- BEGIN {re.escape(name)} -->.*?<!-- END {re.escape(name)} -->", re.S
     )
-    new = (
-        pattern.sub(lambda _m: block, old)
-        if pattern.search(old)
-        else old.rstrip() + "\n\n" + block + "\n"
-    )
+    if pattern.search(old):
+        new = pattern.sub(lambda _m: block, old)
+    elif parent is None:
+        new = old.rstrip() + "\n\n" + block + "\n"
+    else:
+        head = re.search(rf"^## {re.escape(parent)}[ \t]*$", old, re.M)
+        if head is None:
+            new = old.rstrip() + f"\n\n## {parent}\n\n" + block + "\n"
+        else:
+            # the parent's part ends at the next level-2 heading (or a block holding one)
+            nxt = re.search(r"^(<!-- BEGIN [^>]+ -->\n)?## ", old[head.end() :], re.M)
+            cut = head.end() + nxt.start() if nxt else len(old)
+            new = old[:cut].rstrip() + "\n\n" + block + "\n" + ("\n" + old[cut:] if nxt else "")
     RESULTS.write_text(new)

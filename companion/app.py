@@ -99,6 +99,7 @@ class LinkFailsafe:
     silent_s : heartbeat silence at that moment, s
     driving : the companion was driving when the link was lost
     back_s : when heartbeats returned, s (None while still lost)
+    resumed_s : when setpoints resumed, s
     waiting : what the resume still waits for, as last logged
     """
 
@@ -106,6 +107,7 @@ class LinkFailsafe:
     silent_s: float
     driving: bool = False
     back_s: float | None = None
+    resumed_s: float | None = None
     waiting: tuple[str, ...] = ()
 
 
@@ -192,8 +194,8 @@ class Companion:
         self.link_failsafe: LinkFailsafe | None = None
         self._fix_used_s = -math.inf  # when a position fix was last used by the filter
         self._announce_plan = False  # log the next plan (the first on a mission, after a loss)
-        #: (lost_s, back_s, resumed_s) of every link loss the companion resumed from
-        self.link_losses: list[tuple[float, float, float]] = []
+        #: every link loss the companion resumed from (``resumed_s`` set)
+        self.link_losses: list[LinkFailsafe] = []
 
     # ------------------------------------------------------------------ state
     @property
@@ -340,6 +342,12 @@ class Companion:
             fs = self.link_failsafe
             if fs is not None:
                 fs.back_s = now_s
+                if self.filter.estimate.position_age_s > self.config.supervisor.max_position_age_s:
+                    # the pose was predicted blind meanwhile: start afresh from the next fix
+                    # (gating a fix against that guess would delay the resume by relocate_after
+                    # fixes)
+                    self.filter = PoseFilter(self.config.pose_filter, t0_s=now_s)
+                    self._used_fix = self._used_attitude = None
                 log.info(
                     "t=%.2f autopilot link back after %.1f s: resuming once armed in GUIDED, "
                     "with a fresh position and the current mission",
@@ -396,7 +404,8 @@ class Companion:
                 log.info("t=%.2f link back, waiting for %s", now_s, ", ".join(waits))
             return
         self.link_failsafe = None
-        self.link_losses.append((fs.lost_s, fs.back_s, now_s))
+        fs.resumed_s = now_s
+        self.link_losses.append(fs)
         self.static_backend.request_replan("the link is back")  # from the pose as it is now
         self._announce_plan = True
         self._say(

@@ -263,6 +263,80 @@ class LockstepRig:
             raise ValueError(f"unknown way to set the mode: {via!r}")
 
 
+# ---------------------------------------------------------------------------- failsafes
+
+
+def mission_change_latency(rig: LockstepRig, at_s: float, items) -> tuple[float, float, int]:
+    """The ground station uploads ``items`` at ``at_s`` while the companion drives.
+
+    Returns (the ``MISSION_ACK``'s arrival at the ground station, the companion's first
+    decision on a plan of the new route, the new ``mission_id``), simulated s.
+    """
+    app, sim = rig.app, rig.sim
+    rig.run(at_s, until=lambda: sim.t_s >= at_s)
+    old_id = app.route.mission_id
+    ack = rig.upload_mission(items)
+    if ack.type != M.MAV_MISSION_ACCEPTED:
+        raise AssertionError(f"upload refused: {ack}")
+    t_ack = sim.t_s
+    new_id = sim.report()["mission_id"]
+    if new_id == old_id:
+        raise AssertionError("the upload did not change the mission id")
+    n = len(rig.decisions)
+
+    def on_new_plan() -> bool:
+        if len(rig.decisions) == n:
+            return False
+        route = app.route
+        return route is not None and route.mission_id == new_id and rig.decisions[-1][1].replanned
+
+    if not rig.run(5.0, until=on_new_plan):
+        raise AssertionError(f"no plan on the new mission within 5 s: {app.last_decision}")
+    return t_ack, rig.decisions[-1][0], new_id
+
+
+@dataclasses.dataclass
+class Restart:
+    """A lockstep restart (:func:`lockstep_restart`): times in simulated s."""
+
+    rig: LockstepRig
+    first: Companion
+    killed_s: float
+    restarted_s: float
+    at_kill_xy_m: tuple[float, float]
+    found_s: float | None = None  # the new companion heard the autopilot
+    moving_s: float | None = None  # its first setpoint above 0.5 m/s
+
+
+def lockstep_restart(scenario: Scenario, items, *, kill_s: float, dead_s: float) -> Restart:
+    """A companion (``engage=True``) drives the mission ``items`` (uploaded by the ground
+    station first); at ``kill_s`` it is gone; ``dead_s`` later a new one (``engage=False``)
+    starts on the same link and is run to the goal (or the time limit)."""
+    rig = LockstepRig(scenario)
+    ack = rig.upload_mission(items)
+    if ack.type != M.MAV_MISSION_ACCEPTED:
+        raise AssertionError(f"upload refused: {ack}")
+    sim = rig.sim
+    rig.run(kill_s, until=lambda: sim.t_s >= kill_s and rig.app.engaged)
+    first, at_kill = rig.app, (sim.truth.x_m, sim.truth.y_m)
+    rig.app = None  # SIGKILL: nothing more from it
+    killed = sim.t_s
+    rig.run(dead_s)
+    r = Restart(rig, first, killed, sim.t_s, at_kill)
+    app = rig.restart_companion(engage=False)
+
+    def watch() -> bool:
+        if r.found_s is None and app.link.connected:
+            r.found_s = sim.t_s
+        d = app.last_decision
+        if r.moving_s is None and d is not None and app.engaged and d.speed_m_s > 0.5:
+            r.moving_s = sim.t_s
+        return sim.reached_goal
+
+    rig.run(scenario.time_limit_s - sim.t_s, until=watch)
+    return r
+
+
 # ---------------------------------------------------------------------------- real time
 
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")

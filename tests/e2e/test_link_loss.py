@@ -67,7 +67,7 @@ def _rig() -> tuple[LockstepRig, Watch]:
 def _check_loss(rig: LockstepRig, watch: Watch):
     """One loss, noticed after the timeout, and no setpoint from then until it resumed."""
     (loss,) = rig.app.link_losses
-    lost_s, back_s, resumed_s = loss
+    lost_s, back_s, resumed_s = loss.lost_s, loss.back_s, loss.resumed_s
     period = rig.control_period_s
     # the last heartbeat before the outage came at most 1 s (its period) before it
     assert OUT_START_S + TIMEOUT_S - 1.0 < lost_s <= OUT_START_S + TIMEOUT_S + period + 1e-9

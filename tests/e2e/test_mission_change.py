@@ -3,7 +3,8 @@
 Lockstep on paper-fig13 at speed. The ground station (another endpoint of the
 simulator) uploads the same route with other corridor widths (16 m -> 12 m); the
 autopilot announces the new ``MISSION_CURRENT.mission_id``, the companion downloads the
-mission and replans from the pose it is at. Measured: simulated time from the upload's
+mission and replans from the pose it is at. Measured
+(:func:`_e2e_helpers.mission_change_latency`): simulated time from the upload's
 ``MISSION_ACK`` at the ground station to the companion's first decision on a plan of the
 new route. Meanwhile it drives the old route (with its obstacles avoided: no collision),
 and afterwards only the new one.
@@ -20,42 +21,22 @@ import pytest
 from companion.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _e2e_helpers import SCENARIOS, LockstepRig, scenario_mission  # noqa: E402
+from _e2e_helpers import (  # noqa: E402
+    SCENARIOS,
+    LockstepRig,
+    mission_change_latency,
+    scenario_mission,
+)
 
 SCENARIO = load_scenario(SCENARIOS / "paper-fig13.toml")
 NEW_WIDTHS_M = (12.0, 12.0, 12.0)
 
 
-def replan_latency(rig: LockstepRig, at_s: float, items) -> tuple[float, float, int]:
-    """Upload ``items`` at ``at_s``; (ack time, first decision on the new route, new id)."""
-    app, sim = rig.app, rig.sim
-    rig.run(at_s, until=lambda: sim.t_s >= at_s)
-    old_id = app.route.mission_id
-    ack = rig.upload_mission(items)
-    assert ack.type == 0  # MAV_MISSION_ACCEPTED
-    t_ack = sim.t_s
-    new_id = sim.report()["mission_id"]
-    assert new_id != old_id
-    n = len(rig.decisions)
-
-    def on_new_plan() -> bool:
-        if len(rig.decisions) == n:
-            return False
-        _, d, _ = rig.decisions[-1]
-        route = app.route
-        return route is not None and route.mission_id == new_id and d.replanned
-        # the decision of that step drives the plan made on the new route
-
-    assert rig.run(5.0, until=on_new_plan), app.last_decision
-    return t_ack, rig.decisions[-1][0], new_id
-
-
 @pytest.mark.parametrize("at_s", [8.0, 17.0], ids=["first-obstacle", "second-corner"])
 def test_a_new_mission_is_replanned_onto_within_a_second(at_s):
     rig = LockstepRig(SCENARIO)
-    t_ack, t_new, new_id = replan_latency(
-        rig, at_s, scenario_mission(SCENARIO, widths_m=NEW_WIDTHS_M)
-    )
+    items = scenario_mission(SCENARIO, widths_m=NEW_WIDTHS_M)
+    t_ack, t_new, new_id = mission_change_latency(rig, at_s, items)
     latency = t_new - t_ack
     print(f"upload at {at_s:g} s: replanned onto mission {new_id} {latency:.2f} s after the ACK")
     assert 0.0 <= latency <= 1.0

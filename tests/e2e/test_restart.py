@@ -1,15 +1,16 @@
 """The companion restarted mid-mission (killed, started again without ``--engage``).
 
-Lockstep, two :class:`~companion.app.Companion` objects in sequence on one simulator:
-the first (``engage=True``, as ``companion run --engage``) drives paper-fig13 with the
-mission a ground station uploaded as plain waypoints (no corridor items: 10 m
-corridors, ``mission.default_width_m``); at 10 s, at 10 m/s, it is gone (as after
-SIGKILL: it sends nothing more). The autopilot holds its last setpoint for its 3 s
-guided timeout, then stops; the rover coasts off the route's shrunk corridor. A second
-companion (``engage=False``) starts on the same link while the autopilot is still armed
-in GUIDED: it downloads the mission, replans from where the rover is (an escape lead-in
-when it is outside the shrunk corridor), and drives to the goal. The real-time version,
-with real processes, MAVProxy and ``kill -9``: ``test_realtime_restart.py``.
+Lockstep, two :class:`~companion.app.Companion` objects in sequence on one simulator
+(:func:`_e2e_helpers.lockstep_restart`): the first (``engage=True``, as ``companion run
+--engage``) drives paper-fig13 with the mission a ground station uploaded as plain
+waypoints (no corridor items: 10 m corridors, ``mission.default_width_m``); at 10 s, at
+10 m/s, it is gone (as after SIGKILL: it sends nothing more). The autopilot holds its
+last setpoint for its 3 s guided timeout, then stops; the rover coasts off the route's
+shrunk corridor. A second companion (``engage=False``) starts on the same link while the
+autopilot is still armed in GUIDED: it downloads the mission, replans from where the
+rover is (an escape lead-in when it is outside the shrunk corridor), and drives to the
+goal. The real-time version, with real processes, MAVProxy and ``kill -9``:
+``test_realtime_restart.py``.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import pytest
 from companion.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _e2e_helpers import SCENARIOS, LockstepRig, M, scenario_mission  # noqa: E402
+from _e2e_helpers import SCENARIOS, M, lockstep_restart, scenario_mission  # noqa: E402
 
 FIG13 = load_scenario(SCENARIOS / "paper-fig13.toml")
 # the simulator judges the corridor the companion plans in: plain waypoints = 10 m
@@ -35,8 +36,9 @@ KILL_S = 10.0
 COMPANION = 191
 
 
-def _route_left_m(xy: np.ndarray, waypoints: np.ndarray) -> float:
+def _route_left_m(xy, waypoints: np.ndarray) -> float:
     """Length of the route from the point of it nearest ``xy`` to the goal, m."""
+    xy = np.asarray(xy, float)
     best = (np.inf, 0.0)
     legs = np.diff(waypoints, axis=0)
     lengths = np.hypot(legs[:, 0], legs[:, 1])
@@ -50,48 +52,31 @@ def _route_left_m(xy: np.ndarray, waypoints: np.ndarray) -> float:
 
 @pytest.mark.parametrize("dead_s", [1.0, 5.0], ids=["coasting", "stopped-by-autopilot"])
 def test_a_restarted_companion_drives_on_from_where_the_rover_is(dead_s):
-    rig = LockstepRig(SCENARIO)
-    ack = rig.upload_mission(scenario_mission(FIG13, plain=True))  # a ground station's WPL
-    assert ack.type == 0
-    sim = rig.sim
-    assert rig.run(KILL_S, until=lambda: sim.t_s >= KILL_S and rig.app.engaged)
-    assert rig.app.route.widths_m.tolist() == [10.0, 10.0, 10.0]
-    assert sim.truth.speed_m_s > 9.0
-    at_kill = np.array([sim.truth.x_m, sim.truth.y_m])
-    rig.app = None  # SIGKILL: nothing more from the first companion
-    rig.run(dead_s)
-    assert sim.mode.name == "GUIDED" and sim.armed
-
-    t_restart = sim.t_s
-    app = rig.restart_companion(engage=False)
-    moving = []
-
-    def watch() -> bool:
-        d = app.last_decision
-        if not moving and d is not None and app.engaged and d.speed_m_s > 0.5:
-            moving.append(sim.t_s)
-        return sim.reached_goal
-
-    rig.run(SCENARIO.time_limit_s - sim.t_s, until=watch)
+    r = lockstep_restart(
+        SCENARIO, scenario_mission(FIG13, plain=True), kill_s=KILL_S, dead_s=dead_s
+    )
+    rig, sim, app = r.rig, r.rig.sim, r.rig.app
+    assert r.first.route.widths_m.tolist() == [10.0, 10.0, 10.0]  # the plain mission
+    at_kill = [row[4] for row in sim.trace.rows if abs(row[0] - r.killed_s) < 0.02]
+    assert at_kill and min(at_kill) > 9.0  # killed at speed
     report = sim.report()
     assert report["reached_goal"], app.last_decision
     assert report["collisions"] == 0, report["collision_events"]
     print(
-        f"dead {dead_s:g} s: moving {moving[0] - t_restart:.2f} s after the restart, "
+        f"dead {dead_s:g} s: moving {r.moving_s - r.restarted_s:.2f} s after the restart, "
         f"goal at {report['goal_time_s']:.1f} s"
     )
-    assert moving and moving[0] - t_restart <= 3.0
+    assert r.moving_s is not None and r.moving_s - r.restarted_s <= 3.0
     # it drove by itself: the new companion never armed or switched mode
     engage = [
-        r
-        for r in rig.tap.of("COMMAND_LONG", src_component=COMPANION)
-        if int(r.msg.command) in (M.MAV_CMD_DO_SET_MODE, M.MAV_CMD_COMPONENT_ARM_DISARM)
+        m
+        for m in rig.tap.of("COMMAND_LONG", src_component=COMPANION)
+        if int(m.msg.command) in (M.MAV_CMD_DO_SET_MODE, M.MAV_CMD_COMPONENT_ARM_DISARM)
     ]
     assert engage == []
     # the first plan starts at the rover and leads on to the goal, not back to waypoint 1
-    t_plan, first = app.static_backend.plans[0]
+    _, first = app.static_backend.plans[0]
     wps = np.asarray(SCENARIO.mission.waypoints_m, float)
-    xy = first.trajectory.xy_m
-    left = _route_left_m(xy[0], wps)
-    assert left < _route_left_m(at_kill, wps)  # from beyond where the first one was
+    left = _route_left_m(first.trajectory.xy_m[0], wps)
+    assert left < _route_left_m(r.at_kill_xy_m, wps)  # from beyond where the first one was
     assert first.trajectory.length_m < left + 40.0  # a lead-in and a detour, no return
