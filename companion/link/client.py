@@ -17,7 +17,9 @@ What it does, as ArduPilot Rover expects of a companion computer:
 * downloads the mission with the mission protocol (``MISSION_REQUEST_LIST`` ->
   ``MISSION_COUNT`` -> ``MISSION_REQUEST_INT`` ... -> ``MISSION_ACK``), with
   per-item timeouts and retries, and again whenever ``MISSION_CURRENT.mission_id``
-  (or, from an autopilot that reports no id, the item count) changes;
+  (or, from an autopilot that reports no id, the item count) changes: a download
+  under way when the id changes starts again, and one that failed with no mission
+  held is tried again at the next ``MISSION_CURRENT``;
 * sends velocity + yaw-rate setpoints: ``SET_POSITION_TARGET_LOCAL_NED``, type
   mask 1511, ``MAV_FRAME_LOCAL_NED``. ArduPilot Rover reads only the length of
   (vx, vy) as the speed and the sign of vx as the direction when a yaw rate is
@@ -536,15 +538,28 @@ class AutopilotLink:
         total = int(getattr(msg, "total", 0))
         if total == 0xFFFF:
             total = 0  # UINT16_MAX: no mission (home only)
-        changed = False
-        if mission_id:
-            changed = self.mission is not None and mission_id != self.mission.mission_id
-        elif self.mission is not None and total and total != len(self.mission.items) - 1:
-            # An autopilot that reports no id: a different item count means a new mission.
-            changed = True
         self.reported_mission_id = mission_id
         self.reported_mission_total = total
-        if changed and self._download is None and not self._download_wanted:
+        d = self._download
+        if d is not None:
+            fetching = d.opaque_id or d.reported_id  # the id of the mission being fetched
+            if mission_id and fetching and mission_id != fetching:
+                # replaced by an upload since the download began: start it again
+                self._download = None
+                self._download_wanted = True
+                self.counters["mission_download_restarts"] += 1
+                self._events.append(MissionChanged(now_s, mission_id))
+            return
+        if self._download_wanted:
+            return
+        if self.mission is None:
+            changed = True  # none held (the first download failed): try again
+        elif mission_id:
+            changed = mission_id != self.mission.mission_id
+        else:
+            # An autopilot that reports no id: a different item count means a new mission.
+            changed = bool(total) and total != len(self.mission.items) - 1
+        if changed:
             self._events.append(MissionChanged(now_s, mission_id))
             self._download_wanted = True
 

@@ -44,7 +44,7 @@ class Rig:
     def __init__(self, *, loss: float = 0.0, **options):
         self.scenario = load_scenario(FIG20)
         self.sim = Simulator(
-            scenario=self.scenario, options=SimOptions(preload_mission=True, **options)
+            scenario=self.scenario, options=SimOptions(**{"preload_mission": True, **options})
         )
         mine, theirs = pipe("companion")
         self.sim.add_endpoint("companion", theirs, loss=loss)
@@ -176,3 +176,38 @@ def test_long_statustext_is_chunked_and_routed_to_the_ground_station():
     assert len(got) >= 2 and all(i == got[0][0] != 0 for i, _, _ in got)
     joined = "".join(t for _, _, t in sorted(got, key=lambda g: g[1]))
     assert joined == text.strip()
+
+
+def test_a_mission_uploaded_during_a_download_is_downloaded_after_it():
+    """A download of the old mission under way when a new one is reported starts again."""
+    rig = Rig()
+    gcs = LockstepPeer(rig.sim, name="gcs")
+    gcs.heartbeat()
+    # run until the link has the old mission's MISSION_COUNT and is fetching its items
+    assert rig.run(
+        10.0, until=lambda e: rig.link._download is not None and (rig.link._download.count or 0) > 0
+    )
+    assert rig.link.downloading and rig.link.mission is None
+    o = rig.scenario.origin
+    local = LocalFrame(o.lat_deg, o.lon_deg)
+    new = items_from_route(geo_route_from_local(local, [(0, 0), (50, 0), (50, 60)], [9.0, 7.0]))
+    assert MissionClient(gcs).upload(new).type == mavlink.MAV_MISSION_ACCEPTED  # steps the sim
+    new_id = rig.sim.report()["mission_id"]
+    assert rig.run(
+        10.0, until=lambda e: isinstance(e, MissionDownloaded) and e.mission.mission_id == new_id
+    )
+    assert rig.link.counters["mission_download_restarts"] == 1
+    assert len(rig.of(MissionDownloaded)) == 1  # the old one was not finished
+    held = rig.link.mission
+    assert [it.command for it in held.items] == [it.command for it in rig.sim.mission_items()]
+    assert route_from_items(list(held.items), 5.0).widths_m == (9.0, 7.0)
+    assert rig.link.mission_up_to_date
+
+
+def test_a_vehicle_with_home_only_is_not_downloaded_again_and_again():
+    rig = Rig(preload_mission=False)  # a fresh vehicle lists home only
+    rig.run(8.0)
+    downloads = rig.of(MissionDownloaded)
+    assert downloads and all(len(e.mission.items) == 1 for e in downloads)
+    assert len(downloads) == 1  # MISSION_CURRENT.total 0xFFFF is no mission, not a change
+    assert rig.link.mission_up_to_date
