@@ -192,7 +192,7 @@ class Companion:
         self._last_obstacles: tuple = ()
         #: the link failsafe in force (None: the link is up, or was never there)
         self.link_failsafe: LinkFailsafe | None = None
-        self._fix_used_s = -math.inf  # when a position fix was last used by the filter
+        self._fix_used_s = -math.inf  # when the last fix the filter used arrived
         self._announce_plan = False  # log the next plan (the first on a mission, after a loss)
         #: every link loss the companion resumed from (``resumed_s`` set)
         self.link_losses: list[LinkFailsafe] = []
@@ -346,8 +346,8 @@ class Companion:
                     # the pose was predicted blind meanwhile: start afresh from the next fix
                     # (gating a fix against that guess would delay the resume by relocate_after
                     # fixes)
+                    # (what arrived before the return is not fused again)
                     self.filter = PoseFilter(self.config.pose_filter, t0_s=now_s)
-                    self._used_fix = self._used_attitude = None
                 log.info(
                     "t=%.2f autopilot link back after %.1f s: resuming once armed in GUIDED, "
                     "with a fresh position and the current mission",
@@ -474,7 +474,7 @@ class Companion:
             self._used_fix = fix
             e, n = self.frame.to_enu(fix.lat_deg, fix.lon_deg)
             if f.update_position(fix.t_s, float(e), float(n)) in _POSITION_USED:
-                self._fix_used_s = now_s
+                self._fix_used_s = link.position_rx_s  # when the fix used arrived
             f.update_velocity(fix.t_s, fix.east_speed_m_s, fix.north_speed_m_s)
         att = link.attitude
         if att is not None and att is not self._used_attitude:
