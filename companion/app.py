@@ -394,7 +394,8 @@ class Companion:
             waits.append("armed in GUIDED")
         if self._fix_used_s < fs.back_s:
             waits.append("a fresh position")
-        if link.mission_current_rx_s < fs.back_s:
+        if link.mission_current_rx_s < fs.back_s and link.mission_current_rx_s > -math.inf:
+            # (an autopilot that never sent MISSION_CURRENT is not waited for)
             waits.append("the autopilot's mission id")
         elif not self._mission_current():
             waits.append("the new mission")
