@@ -12,7 +12,8 @@ clock, so every figure is simulated time and the same on any machine:
   time from its start to hearing the autopilot and to its first moving setpoint, goal,
   collisions, how far the coast took the rover out of the corridor;
 * mission change: the ground station uploads the route with 12 m corridors at 5 to
-  22 s; time from the upload's MISSION_ACK to the first decision on the new route.
+  22 s (and, once, a route whose first leg runs 20 m off the rover); time from the
+  upload's MISSION_ACK to the first decision on a plan of the new route.
 
 ``--realtime`` adds the real-process runs over UDP (``python -m sitl --speedup 1``,
 ``companion run``, MAVProxy; about 90 s): ``kill -9`` at speed and a restart without
@@ -108,13 +109,18 @@ def restart(dead_s: float) -> list:
     ]
 
 
-def mission_change(at_s: float) -> list:
+def mission_change(at_s: float, diverging: bool = False) -> list:
     rig = LockstepRig(FIG13)
-    items = scenario_mission(FIG13, widths_m=(12.0, 12.0, 12.0))
+    if diverging:  # the new first leg 20 m off the rover's position
+        wps = ((0.0, 0.0), (60.0, 40.0), (80.0, 80.0), (160.0, 80.0))
+        sc = dataclasses.replace(FIG13, mission=dataclasses.replace(FIG13.mission, waypoints_m=wps))
+        items, what = scenario_mission(sc), "first leg to (60, 40)"
+    else:
+        items, what = scenario_mission(FIG13, widths_m=(12.0, 12.0, 12.0)), "12 m corridors"
     t_ack, t_new, _ = mission_change_latency(rig, at_s, items)
     rig.run(FIG13.time_limit_s - rig.sim.t_s, until=lambda: rig.sim.reached_goal)
     rep = rig.sim.report()
-    return [f"{at_s:g}", f"{t_new - t_ack:.2f}", rep["goal_time_s"], rep["collisions"]]
+    return [f"{at_s:g}", what, f"{t_new - t_ack:.2f}", rep["goal_time_s"], rep["collisions"]]
 
 
 def realtime() -> str:
@@ -183,8 +189,8 @@ def measure(with_realtime: bool) -> str:
         [restart(d) for d in (0.5, 1.0, 3.0, 5.0)],
     )
     change = markdown_table(
-        ["upload at s", "ACK to first decision on the new route s", "goal s", "collisions"],
-        [mission_change(t) for t in (5.0, 8.0, 12.0, 17.0, 22.0)],
+        ["upload at s", "new route", "ACK to first plan on it s", "goal s", "collisions"],
+        [mission_change(t) for t in (5.0, 8.0, 12.0, 17.0, 22.0)] + [mission_change(8.0, True)],
     )
     body = f"""Lockstep on paper-fig13 (simulated time; the same on any machine).
 
@@ -202,7 +208,9 @@ while no companion drove):
 
 {rest}
 
-**Mission change** (the route uploaded again with 12 m corridors while driving):
+**Mission change** (a new mission uploaded while driving: the route with 12 m corridors,
+or one whose first leg runs 20 m off the rover: there the first plan, at 10 m/s, finds no
+way out and brakes steering the clearest arc; the retry 1 s later leads back in):
 
 {change}
 """

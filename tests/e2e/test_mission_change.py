@@ -12,6 +12,7 @@ and afterwards only the new one.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -53,3 +54,23 @@ def test_a_new_mission_is_replanned_onto_within_a_second(at_s):
     assert report["reached_goal"], app.last_decision
     assert report["collisions"] == 0, report["collision_events"]
     assert report["mission_id"] == new_id and app.route.mission_id == new_id
+
+
+def test_a_new_route_away_from_the_rover_is_joined_without_a_collision():
+    """The new first leg runs 20 m off where the rover drives past the first obstacle.
+
+    The first plan from 10 m/s finds no way out (it brakes, steering the clearest arc),
+    the next one, slower, leads back in; the rover then drives the new route to the goal.
+    """
+    wps = ((0.0, 0.0), (60.0, 40.0), (80.0, 80.0), (160.0, 80.0))
+    other = dataclasses.replace(SCENARIO.mission, waypoints_m=wps)
+    items = scenario_mission(dataclasses.replace(SCENARIO, mission=other))
+    rig = LockstepRig(SCENARIO)
+    t_ack, t_new, new_id = mission_change_latency(rig, 8.0, items)
+    print(f"a plan on the diverging route {t_new - t_ack:.2f} s after the ACK")
+    assert t_new - t_ack <= 2.0  # the first try (0.34 s) is a stop, the retry 1 s later plans
+    rig.run(SCENARIO.time_limit_s - rig.sim.t_s, until=lambda: rig.sim.reached_goal)
+    report = rig.sim.report()
+    assert report["reached_goal"], rig.app.last_decision
+    assert report["collisions"] == 0, report["collision_events"]
+    assert report["mission_id"] == new_id == rig.app.route.mission_id
