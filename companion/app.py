@@ -21,6 +21,16 @@ takes the time (``now_s``) and does one control period's work:
    moment a person switches mode, nothing more is sent (hand back at once).
    A stop reason goes out once as ``STATUSTEXT`` and to the log.
 
+Link failsafe: when the autopilot's heartbeat has been silent for
+``link.autopilot_timeout_s`` (2 s) the link is lost and no setpoint is sent
+(the log says so; ArduPilot Rover keeps the last GUIDED setpoint 3 s, then
+stops). When heartbeats return, setpoints resume only once the autopilot is
+armed and in GUIDED again, a position fix received after the return has been
+used by the pose filter, and the mission held is the one the autopilot reports
+(a ``MISSION_CURRENT`` received after the return; if its ``mission_id`` changed
+meanwhile, the new mission downloaded and loaded); the static planner then
+replans from the current pose.
+
 Faults: every stage (the link, mission loading, a scan into the obstacle map, the
 pose filter, the obstacle query, the supervisor and the backends it calls, the
 setpoint) runs guarded. An exception in one does not leave :meth:`Companion.step`:
@@ -56,7 +66,7 @@ import numpy as np
 from companion.avoid.backend import VOBackend
 from companion.config import Config
 from companion.estimate.obstacles import ObstacleMap
-from companion.estimate.pose import PoseEstimate, PoseFilter
+from companion.estimate.pose import PoseEstimate, PoseFilter, UpdateStatus
 from companion.estimate.scan import ObstacleDistanceScan, ScanStatus, scan_to_points
 from companion.estimate.seen import SeenSpace
 from companion.fence import ENABLE_PARAMS, corridor_fence_polygon, fence_items
@@ -87,9 +97,34 @@ from companion.supervisor import (
     WorldView,
 )
 
-__all__ = ["Companion"]
+__all__ = ["Companion", "LinkFailsafe"]
 
 log = logging.getLogger("companion")
+
+#: pose-filter outcomes that count as a position used
+_POSITION_USED = (UpdateStatus.ACCEPTED, UpdateStatus.INITIALIZED, UpdateStatus.RELOCATED)
+
+
+@dataclasses.dataclass
+class LinkFailsafe:
+    """The link to the autopilot was lost: no setpoints until it is back and fresh.
+
+    Attributes
+    ----------
+    lost_s : when the loss was noticed (the caller's clock), s
+    silent_s : heartbeat silence at that moment, s
+    driving : the companion was driving when the link was lost
+    back_s : when heartbeats returned, s (None while still lost)
+    resumed_s : when setpoints resumed, s
+    waiting : what the resume still waits for, as last logged
+    """
+
+    lost_s: float
+    silent_s: float
+    driving: bool = False
+    back_s: float | None = None
+    resumed_s: float | None = None
+    waiting: tuple[str, ...] = ()
 
 
 class Companion:
@@ -167,6 +202,7 @@ class Companion:
         self._used_fix = None
         self._used_attitude = None
         self._cmd = (0.0, 0.0)
+        self._sent_s = -math.inf  # when the last setpoint went out
         self._engaged_once = False
         self._engage_sent_s = -math.inf
         self._last_text: tuple[str, float] = ("", -math.inf)
@@ -189,12 +225,26 @@ class Companion:
         #: a fault of the step
         self.hooks: list = []
         self._scan_reasons: set[str] = set()  # reasons of dropped scans already logged
+        #: the link failsafe in force (None: the link is up, or was never there)
+        self.link_failsafe: LinkFailsafe | None = None
+        self._fix_used_s = -math.inf  # when the last fix the filter used arrived
+        self._announce_plan = False  # log the next plan (the first on a mission, after a loss)
+        #: every link loss the companion resumed from (``resumed_s`` set)
+        self.link_losses: list[LinkFailsafe] = []
 
     # ------------------------------------------------------------------ state
     @property
     def engaged(self) -> bool:
-        """The autopilot is armed and in GUIDED: the companion drives."""
-        return bool(self.link.armed) and self.link.mode == RoverMode.GUIDED
+        """The autopilot is armed and in GUIDED and the link is up: the companion drives.
+
+        False while the link failsafe is in force (see the module docstring).
+        """
+        return (
+            self.link_failsafe is None
+            and self.link.connected
+            and bool(self.link.armed)
+            and self.link.mode == RoverMode.GUIDED
+        )
 
     @property
     def estimate(self) -> PoseEstimate:
@@ -215,6 +265,8 @@ class Companion:
         checkpoint = self.filter.checkpoint()
         if not self._guarded("pose_filter", now_s, self._fuse, now_s)[0]:
             self.filter.restore(checkpoint)  # no half-done update: the state before it
+        if self.link_failsafe is not None:
+            self._guarded("link failsafe", now_s, self._link_resume, now_s)
         est = self.filter.estimate
         delay = self._link_delay_s()
         if delay > 0.0 and est.initialized:
@@ -243,6 +295,9 @@ class Companion:
             decision = self._safe_stop(view, self._step_faults[0])
         if decision.replanned:
             self._guarded("report", now_s, self._report_plan, now_s)
+            if self._announce_plan:
+                self._announce_plan = False
+                self._guarded("report", now_s, self._report_first_plan, now_s, est)
         self._guarded("engage", now_s, self._maybe_engage, now_s, est)
         self._guarded("setpoint", now_s, self._command, now_s, decision)
         self._guarded("report", now_s, self._report_stop, now_s, decision)
@@ -261,11 +316,18 @@ class Companion:
 
     def _command(self, now_s: float, decision: Decision) -> None:
         engaged = self.engaged
+        fs = self.link_failsafe
         if engaged:
             self.link.send_velocity_yaw_rate(now_s, decision.speed_m_s, decision.yaw_rate_rad_s)
             self._cmd = (decision.speed_m_s, decision.yaw_rate_rad_s)
+            self._sent_s = now_s
             # in force at the vehicle once it gets there (now on a fast link)
             self.filter.schedule_commands(now_s + self._link_delay_s(), *self._cmd)
+        elif fs is not None and fs.driving:
+            # the link is lost while driving: the autopilot holds the last setpoint for its
+            # timeout, then stops; predict that (not the last speed for ever)
+            if now_s - self._sent_s > self.config.link.autopilot_setpoint_timeout_s:
+                self.filter.set_commands(0.0, 0.0)
         else:
             # somebody else drives: no setpoint, and no command to predict with
             self.filter.set_commands(None, None)
@@ -333,12 +395,39 @@ class Companion:
             log.info("t=%.2f autopilot %d/%d found", now_s, event.system_id, event.component_id)
             if not self.config.fence.upload:
                 self._enable_fence(now_s)  # the autopilot's own fence, if it has one
+            fs = self.link_failsafe
+            if fs is not None:
+                fs.back_s = now_s
+                if self.filter.estimate.position_age_s > self.config.supervisor.max_position_age_s:
+                    # the pose was predicted blind meanwhile: start afresh from the next fix
+                    # (gating a fix against that guess would delay the resume by relocate_after
+                    # fixes)
+                    # (what arrived before the return is not fused again)
+                    self.filter = PoseFilter(self.config.pose_filter, t0_s=now_s)
+                log.info(
+                    "t=%.2f autopilot link back after %.1f s: resuming once armed in GUIDED, "
+                    "with a fresh position and the current mission",
+                    now_s,
+                    now_s - fs.lost_s + fs.silent_s,
+                )
         elif isinstance(event, MissionUploaded):
             self._on_fence_uploaded(now_s, event)
         elif isinstance(event, ParamSetDone):
             self._on_param_set(now_s, event)
         elif isinstance(event, AutopilotLost):
-            log.warning("t=%.2f autopilot silent for %.1f s", now_s, event.silent_s)
+            fs = self.link_failsafe
+            if fs is None:
+                self.link_failsafe = LinkFailsafe(
+                    lost_s=now_s, silent_s=event.silent_s, driving=self._was_engaged
+                )
+            else:
+                fs.back_s, fs.waiting = None, ()  # lost again before it resumed
+            self._say(
+                now_s,
+                f"companion: autopilot link lost (no heartbeat for {event.silent_s:.1f} s): "
+                "setpoints stop",
+                mavlink.MAV_SEVERITY_WARNING,
+            )
         elif isinstance(event, ModeChanged):
             log.info(
                 "t=%.2f mode %s%s",
@@ -353,6 +442,45 @@ class Companion:
             log.warning("t=%.2f mission download failed: %s", now_s, event.reason)
         elif isinstance(event, ScanReceived):
             self._on_scan(now_s, event.scan)
+
+    def _link_resume(self, now_s: float) -> None:
+        """Clear the link failsafe once everything the resume needs is fresh."""
+        fs = self.link_failsafe
+        if fs is None or fs.back_s is None or not self.link.connected:
+            return
+        link = self.link
+        waits = []
+        if not (link.armed and link.mode == RoverMode.GUIDED):
+            waits.append("armed in GUIDED")
+        if self._fix_used_s < fs.back_s:
+            waits.append("a fresh position")
+        if link.mission_current_rx_s < fs.back_s and link.mission_current_rx_s > -math.inf:
+            # (an autopilot that never sent MISSION_CURRENT is not waited for)
+            waits.append("the autopilot's mission id")
+        elif not self._mission_current():
+            waits.append("the new mission")
+        if waits:
+            if tuple(waits) != fs.waiting:
+                fs.waiting = tuple(waits)
+                log.info("t=%.2f link back, waiting for %s", now_s, ", ".join(waits))
+            return
+        self.link_failsafe = None
+        fs.resumed_s = now_s
+        self.link_losses.append(fs)
+        self.static_backend.request_replan("the link is back")  # from the pose as it is now
+        self._announce_plan = True
+        self._say(
+            now_s,
+            f"companion: link back, driving again (lost for {now_s - fs.lost_s + fs.silent_s:.1f} s)",
+            mavlink.MAV_SEVERITY_NOTICE,
+        )
+
+    def _mission_current(self) -> bool:
+        """The route in use is the mission the autopilot reports (downloaded, loaded)."""
+        link = self.link
+        if not link.mission_up_to_date or self._pending_mission is not None:
+            return False
+        return self.route is None or self.route.mission_id == link.mission.mission_id
 
     def _load_pending(self, now_s: float) -> None:
         self._load_mission(now_s, self._pending_mission)
@@ -382,6 +510,7 @@ class Companion:
         self.frame = frame
         route = MissionRoute(waypoints_m=waypoints, widths_m=widths, mission_id=mission.mission_id)
         self._set_route(route)
+        self._announce_plan = True
         log.info(
             "t=%.2f mission %d: %d waypoints, widths %s m",
             now_s,
@@ -484,7 +613,8 @@ class Companion:
         if fix is not None and fix is not self._used_fix and self.frame is not None:
             self._used_fix = fix
             e, n = self.frame.to_enu(fix.lat_deg, fix.lon_deg)
-            f.update_position(fix.t_s - delay, float(e), float(n))
+            if f.update_position(fix.t_s - delay, float(e), float(n)) in _POSITION_USED:
+                self._fix_used_s = link.position_rx_s  # when the fix used arrived
             f.update_velocity(fix.t_s - delay, fix.east_speed_m_s, fix.north_speed_m_s)
         att = link.attitude
         if att is not None and att is not self._used_attitude:
@@ -548,6 +678,8 @@ class Companion:
             self.link.arm(now_s)
 
     def _report_stop(self, now_s: float, decision: Decision) -> None:
+        if self.link_failsafe is not None:
+            return  # nothing is sent meanwhile; the failsafe says what it waits for
         reason = decision.stop_reason or decision.warning
         if reason is None:
             self._last_text = ("", -math.inf)
@@ -560,6 +692,20 @@ class Companion:
             severity = mavlink.MAV_SEVERITY_WARNING if loud else mavlink.MAV_SEVERITY_INFO
             self._say(now_s, f"companion: {reason}", severity)
         self._last_text = (reason, now_s)
+
+    def _report_first_plan(self, now_s: float, est: PoseEstimate) -> None:
+        """The first plan on a mission (or after the link came back), in the log."""
+        result = self.static_backend.result
+        if result is None or not result.ok or self.route is None:
+            return
+        log.info(
+            "t=%.2f planned on mission %d from (%.1f, %.1f) m: %.0f m to the goal",
+            now_s,
+            self.route.mission_id,
+            est.x_m,
+            est.y_m,
+            result.trajectory.length_m,
+        )
 
     def _report_plan(self, now_s: float) -> None:
         """A new plan that leads back into free space (an escape) is said, once."""

@@ -112,10 +112,26 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="with a key, refuse even unsigned read-only traffic (heartbeats, downloads)",
     )
+    p.add_argument(
+        "--link-outage",
+        action="append",
+        default=[],
+        metavar="START:DURATION",
+        help="a link outage (repeatable): from START s of simulated time for DURATION s the "
+        "outage endpoints (default: the companion's) hear nothing and send nothing",
+    )
+    p.add_argument(
+        "--link-outage-endpoint",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="an endpoint a link outage silences (repeatable; gcs, companion, endpoint1, ...; "
+        "default companion)",
+    )
     return p
 
 
-def _dropouts(values: list[str]) -> tuple[tuple[float, float], ...]:
+def _dropouts(values: list[str], field: str = "gps_dropout") -> tuple[tuple[float, float], ...]:
     """``["12:2", "30:0.5"]`` -> ``((12.0, 2.0), (30.0, 0.5))``; SettingsError when malformed."""
     out = []
     for v in values:
@@ -125,7 +141,7 @@ def _dropouts(values: list[str]) -> tuple[tuple[float, float], ...]:
                 raise ValueError
             pair = (float(start), float(duration))
         except ValueError:
-            raise SettingsError("gps_dropout", f"needs START:DURATION in s, got {v!r}") from None
+            raise SettingsError(field, f"needs START:DURATION in s, got {v!r}") from None
         out.append(pair)
     return tuple(out)
 
@@ -163,6 +179,8 @@ def main(argv: list[str] | None = None) -> int:
             signing_key=key,
             signing_allow_unsigned_reads=not args.signing_reject_unsigned,
             signing_timestamp=timestamp_from_unix(time.time()) if key is not None else 0,
+            link_outages_s=_dropouts(args.link_outage, "link_outage"),
+            link_outage_endpoints=tuple(args.link_outage_endpoint) or ("companion",),
         )
         if args.speedup <= 0:
             raise SettingsError("speedup", f"must be > 0, got {args.speedup:g}")

@@ -363,6 +363,7 @@ class Simulator:
         t0 = self.t_s
         if self.signing is not None:
             self.signing.advance(self.options.signing_timestamp + int(t0 * TICKS_PER_S))
+        self._mute(t0)  # what arrived during an outage is lost
         for ep in list(self.endpoints.values()):
             for msg in ep.receive():
                 self._receive(ep, msg, t0)
@@ -380,6 +381,7 @@ class Simulator:
         self._record_trace(centres)
         if self._n % self._fence_period_steps == 0:
             self._fence_check(t1)
+        self._mute(t1)  # and nothing is sent during one
         for prot in self.protocols.values():
             prot.update(t1)
         self._publish(t1, centres)
@@ -443,6 +445,7 @@ class Simulator:
             "packets_in": sum(ep.packets_in for ep in self.endpoints.values()),
             "packets_out": sum(ep.packets_out for ep in self.endpoints.values()),
             "packets_dropped": dropped,
+            "packets_muted": sum(ep.packets_muted for ep in self.endpoints.values()),
             "bad_frames": sum(ep.codec.bad_frames for ep in self.endpoints.values()),
             "unknown_frames": sum(ep.codec.unknown_frames for ep in self.endpoints.values()),
             "signing": self._signing_report(),
@@ -1275,6 +1278,19 @@ class Simulator:
     def gps_out(self, t_s: float) -> bool:
         """Is ``t_s`` inside one of the options' GPS dropouts (``gps_dropouts_s``)?"""
         return any(t0 <= t_s < t0 + d for t0, d in self.options.gps_dropouts_s)
+
+    def _mute(self, t_s: float) -> None:
+        """Silence the outage endpoints (``link_outage_endpoints``) while ``t_s`` is in one."""
+        if not self.options.link_outages_s:
+            return
+        out = self.link_out(t_s)
+        names = self.options.link_outage_endpoints
+        for ep in self.endpoints.values():
+            ep.muted = out and (not names or ep.name in names)
+
+    def link_out(self, t_s: float) -> bool:
+        """Is ``t_s`` inside one of the options' link outages (``link_outages_s``)?"""
+        return any(t0 <= t_s < t0 + d for t0, d in self.options.link_outages_s)
 
     def _publish(self, t_s: float, centres) -> None:
         self._built = {}

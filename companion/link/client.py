@@ -17,8 +17,10 @@ What it does, as ArduPilot Rover expects of a companion computer:
 * downloads the mission with the mission protocol (``MISSION_REQUEST_LIST`` ->
   ``MISSION_COUNT`` -> ``MISSION_REQUEST_INT`` ... -> ``MISSION_ACK``), with
   per-item timeouts and retries, and again whenever ``MISSION_CURRENT.mission_id``
-  (or, from an autopilot that reports no id, the item count) changes; a download
-  that ran out of retries is reported and started again (a lossy link);
+  (or, from an autopilot that reports no id, the item count) changes: a download
+  under way when the id changes starts again, and one that failed with no mission
+  held is tried again at the next ``MISSION_CURRENT``; a download that ran out of
+  retries is reported and started again (a lossy link);
 * measures the link's round trip with ``TIMESYNC`` (a request every
   ``timesync_period_s``; the smallest of the last ``timesync_window`` round
   trips, :attr:`AutopilotLink.round_trip_s`): half of it is the one-way delay
@@ -154,7 +156,19 @@ class LinkParams:
     )
     heartbeat_period_s: float = param(1.0, doc="own HEARTBEAT period", unit="s", gt=0, le=5)
     autopilot_timeout_s: float = param(
-        3.0, doc="autopilot heartbeat silence after which the link is lost", unit="s", gt=0
+        2.0,
+        doc="autopilot heartbeat silence after which the link is lost (the companion's link "
+        "failsafe: no setpoints until it is back)",
+        unit="s",
+        gt=0,
+    )
+    autopilot_setpoint_timeout_s: float = param(
+        3.0,
+        doc="the autopilot's own setpoint timeout: it holds the last velocity setpoint this "
+        "long, then stops (ArduPilot Rover: fixed 3 s); the pose filter predicts so while the "
+        "link is lost",
+        unit="s",
+        gt=0,
     )
     command_timeout_s: float = param(
         1.0, doc="wait for COMMAND_ACK before resending", unit="s", gt=0
@@ -358,6 +372,7 @@ class _Download:
     items: list[MissionItem] = dataclasses.field(default_factory=list)
     last_sent_s: float = -math.inf
     attempts: int = 0
+    reported_id: int = 0  # MISSION_CURRENT.mission_id when the download began
 
 
 _FROM_PARAMS = object()
@@ -421,6 +436,9 @@ class AutopilotLink:
         self.mode: int | None = None
         self.armed: bool | None = None
         self.position: PositionFix | None = None
+        #: when the last position fix and MISSION_CURRENT arrived (the caller's clock), s
+        self.position_rx_s: float = -math.inf
+        self.mission_current_rx_s: float = -math.inf
         self.attitude: AttitudeSample | None = None
         self.home: tuple[float, float, float] | None = None
         self.mission: Mission | None = None
@@ -496,6 +514,22 @@ class AutopilotLink:
         """Half the round trip (the link taken as symmetric), s; None until measured."""
         rtt = self.round_trip_s
         return None if rtt is None else 0.5 * rtt
+
+    @property
+    def mission_up_to_date(self) -> bool:
+        """The mission held is the one the autopilot's last ``MISSION_CURRENT`` names.
+
+        False with no mission, while a download is under way or due, or when the
+        reported ``mission_id`` (from an autopilot that reports none: the item count)
+        differs from the held mission's.
+        """
+        m = self.mission
+        if m is None or self._download is not None or self._download_wanted:
+            return False
+        if self.reported_mission_id:
+            return self.reported_mission_id == m.mission_id
+        total = self.reported_mission_total
+        return not total or total == len(m.items) - 1
 
     def time_boot_ms(self, now_s: float) -> int:
         return int(max(0.0, now_s - self._start_s) * 1000.0) & 0xFFFFFFFF
@@ -580,7 +614,10 @@ class AutopilotLink:
             self._download_wanted = False
             started = self._failed_download_started_s
             self._failed_download_started_s = None
-            self._download = _Download(started_s=now_s if started is None else started)
+            self._download = _Download(
+                started_s=now_s if started is None else started,
+                reported_id=self.reported_mission_id or 0,
+            )
         if self._download is not None:
             self._mission_timer(now_s, self._download)
         self._upload_timer(now_s)
@@ -669,6 +706,7 @@ class AutopilotLink:
 
     def _on_global_position_int(self, now_s: float, msg: Any) -> None:
         hdg = None if msg.hdg == 65535 else math.radians(msg.hdg / 100.0)
+        self.position_rx_s = now_s
         self.position = PositionFix(
             t_s=self.autopilot_time(now_s, int(msg.time_boot_ms)),
             lat_deg=msg.lat * 1e-7,
@@ -734,17 +772,33 @@ class AutopilotLink:
 
     def _on_mission_current(self, now_s: float, msg: Any) -> None:
         self.mission_seq = int(msg.seq)
+        self.mission_current_rx_s = now_s
         mission_id = int(getattr(msg, "mission_id", 0))
         total = int(getattr(msg, "total", 0))
-        changed = False
-        if mission_id:
-            changed = self.mission is not None and mission_id != self.mission.mission_id
-        elif self.mission is not None and total and total != len(self.mission.items) - 1:
-            # An autopilot that reports no id: a different item count means a new mission.
-            changed = True
+        if total == 0xFFFF:
+            total = 0  # UINT16_MAX: no mission (home only)
         self.reported_mission_id = mission_id
         self.reported_mission_total = total
-        if changed and self._download is None and not self._download_wanted:
+        d = self._download
+        if d is not None:
+            fetching = d.opaque_id or d.reported_id  # the id of the mission being fetched
+            if mission_id and fetching and mission_id != fetching:
+                # replaced by an upload since the download began: start it again
+                self._download = None
+                self._download_wanted = True
+                self.counters["mission_download_restarts"] += 1
+                self._events.append(MissionChanged(now_s, mission_id))
+            return
+        if self._download_wanted:
+            return
+        if self.mission is None:
+            changed = True  # none held (the first download failed): try again
+        elif mission_id:
+            changed = mission_id != self.mission.mission_id
+        else:
+            # An autopilot that reports no id: a different item count means a new mission.
+            changed = bool(total) and total != len(self.mission.items) - 1
+        if changed:
             self._events.append(MissionChanged(now_s, mission_id))
             self._download_wanted = True
 
@@ -879,10 +933,14 @@ class AutopilotLink:
                 mavlink.MAV_MISSION_TYPE_MISSION,
             )
         )
-        mission_id = d.opaque_id or (self.reported_mission_id or 0)
+        # the id of what was downloaded: MISSION_COUNT's opaque_id, else the id reported
+        # when the download began (one reported since may name a mission uploaded meanwhile)
+        mission_id = d.opaque_id or d.reported_id
         self.mission = Mission(tuple(d.items), mission_id, now_s, started_s=d.started_s)
         self._download = None
         self._events.append(MissionDownloaded(now_s, self.mission))
+        if self.reported_mission_id and self.reported_mission_id != mission_id:
+            self._download_wanted = True  # changed during the download: fetch the new one
 
     # ------------------------------------------------------------------ upload, parameters
     @property
