@@ -77,8 +77,8 @@ def _from_row(row: dict) -> dict:
 
 def run_companion(paths: list[Path], modes: list[str], jobs: int) -> list[dict]:
     """The companion's runs through ``companion sweep``'s engine (local processes)."""
+    from companion.mission.scenario import load_scenario
     from companion.runs import sweep
-    from companion.scenario import load_scenario
 
     tasks = sweep.make_tasks(
         [(str(p), load_scenario(p)) for p in paths],
@@ -99,7 +99,7 @@ def run_one(job: tuple[str, str]) -> dict:
     import logging
 
     logging.getLogger("companion").setLevel(logging.ERROR)  # the runs' stop reasons
-    from companion.scenario import load_scenario
+    from companion.mission.scenario import load_scenario
 
     scenario = load_scenario(path)
     t0 = time.perf_counter()

@@ -52,7 +52,7 @@ from _e2e_helpers import (  # noqa: E402
 
 from bench._results import markdown_table, write_section  # noqa: E402
 from companion.config import Config  # noqa: E402
-from companion.scenario import load_scenario  # noqa: E402
+from companion.mission.scenario import load_scenario  # noqa: E402
 
 FIG13_PATH = SCENARIOS / "paper-fig13.toml"
 FIG13 = load_scenario(FIG13_PATH)

@@ -39,7 +39,7 @@ sys.path.insert(0, str(ROOT))  # before bench/ (its sitl.py is not the simulator
 from companion.app import Companion  # noqa: E402
 from companion.config import Config  # noqa: E402
 from companion.link.transport import pipe  # noqa: E402
-from companion.scenario import load_scenario  # noqa: E402
+from companion.mission.scenario import load_scenario  # noqa: E402
 from sitl import SimOptions, Simulator  # noqa: E402
 from sitl.world import Corridor  # noqa: E402
 

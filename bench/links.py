@@ -40,7 +40,7 @@ HEADING = "## Reliability (issue 9)"
 def run_one(task: tuple[str, int, float, float, bool]) -> dict:
     """One lockstep run: (scenario, seed, latency ms, loss, compensation) -> its figures."""
     from companion.config import Config
-    from companion.scenario import load_scenario
+    from companion.mission.scenario import load_scenario
     from companion.simulate import run_simulation
 
     name, seed, latency_ms, loss, comp = task

@@ -48,9 +48,9 @@ from bench._results import markdown_table, write_section  # noqa: E402
 from companion.app import Companion  # noqa: E402
 from companion.config import Config  # noqa: E402
 from companion.link.transport import pipe  # noqa: E402
+from companion.mission.scenario import ObstacleKind, Scenario, load_scenario, parse_scenario  # noqa: E402
 from companion.plan.planner import PlanRequest, path_blocked, plan_path, replan_path  # noqa: E402
 from companion.plan.types import Circle, Limits, Pose  # noqa: E402
-from companion.scenario import ObstacleKind, Scenario, load_scenario, parse_scenario  # noqa: E402
 from companion.simulate import run_simulation  # noqa: E402
 from sitl import SimOptions, Simulator  # noqa: E402
 
@@ -500,7 +500,7 @@ sys.path.insert(0, sys.argv[1])
 from companion.app import Companion
 from companion.config import Config
 from companion.link.transport import pipe
-from companion.scenario import parse_scenario
+from companion.mission.scenario import parse_scenario
 from sitl import SimOptions, Simulator
 
 data, ttl = json.loads(sys.argv[2]), json.loads(sys.argv[3])

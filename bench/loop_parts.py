@@ -32,7 +32,7 @@ from companion.control.pure_pursuit import PathTracker  # noqa: E402
 from companion.estimate.obstacles import ObstacleMap, ObstacleMapParams, fit_clusters  # noqa: E402
 from companion.estimate.pose import PoseFilter, velocity_enu_from_ned_cm_s  # noqa: E402
 from companion.estimate.scan import scan_to_points  # noqa: E402
-from companion.geodesy import yaw_ned_to_enu  # noqa: E402
+from companion.mission.geodesy import yaw_ned_to_enu  # noqa: E402
 from companion.plan.types import Trajectory  # noqa: E402
 
 

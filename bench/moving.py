@@ -25,8 +25,8 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != REPO / "bench"
 sys.path.insert(0, str(REPO))
 
 from bench._results import markdown_table, write_section  # noqa: E402
+from companion.mission.scenario import load_scenario  # noqa: E402
 from companion.runs import sweep  # noqa: E402
-from companion.scenario import load_scenario  # noqa: E402
 
 MOVING = REPO / "configs" / "scenarios" / "moving"
 

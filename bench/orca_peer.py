@@ -72,7 +72,7 @@ import shapely  # noqa: E402
 from shapely.geometry import LineString, MultiPolygon, Point, Polygon  # noqa: E402
 from shapely.geometry.polygon import orient  # noqa: E402
 
-from companion.scenario import ObstacleKind, Scenario  # noqa: E402
+from companion.mission.scenario import ObstacleKind, Scenario  # noqa: E402
 from companion.settings import check_ranges, param  # noqa: E402
 from sitl.vehicle import VehicleModel  # noqa: E402
 from sitl.world import ObstacleField, TruthMonitor  # noqa: E402
@@ -567,7 +567,7 @@ def _scenario_paths(repo: Path) -> list[Path]:
 
 
 def _run_job(job: tuple[str, str, str]) -> dict:
-    from companion.scenario import load_scenario
+    from companion.mission.scenario import load_scenario
 
     path, mode, plant = job
     rep = run_orca(load_scenario(path), sensing=mode, params=OrcaParams(plant=plant))

@@ -149,9 +149,9 @@ def _write_mission(n_wp: int, n_obs: int) -> Path:
 
 def load_request(n_wp: int, n_obs: int):
     """The PlanRequest of a benchmark mission (all obstacles known)."""
+    from companion.mission.scenario import load_scenario
     from companion.plan.planner import PlanRequest
     from companion.plan.types import Circle, Limits, Pose
-    from companion.scenario import load_scenario
 
     sc = load_scenario(_mission_path(n_wp, n_obs))
     wp = np.asarray(sc.mission.waypoints_m, float)
@@ -491,7 +491,7 @@ sys.path.insert(0, sys.argv[1])
 import numpy as np
 from companion.plan.planner import PlanRequest, plan_path, replan_path
 from companion.plan.types import Circle, Limits, Pose
-from companion.scenario import load_scenario
+from companion.mission.scenario import load_scenario
 
 def request(path):
     sc = load_scenario(path)

@@ -29,9 +29,9 @@ if str(ROOT) not in sys.path:
 from bench._results import markdown_table, write_section  # noqa: E402
 from companion.config import Config  # noqa: E402
 from companion.link.record import RecordingTransport  # noqa: E402
+from companion.mission.scenario import load_scenario  # noqa: E402
 from companion.records.decisions import DecisionLog  # noqa: E402
 from companion.records.replay import replay  # noqa: E402
-from companion.scenario import load_scenario  # noqa: E402
 from companion.simulate import run_simulation  # noqa: E402
 
 SCENARIOS = ("paper-fig13", "paper-fig20")

@@ -38,7 +38,7 @@ from pathlib import Path
 root = Path(sys.argv[1]); which = sys.argv[2]; seeds = int(sys.argv[3])
 sys.path.insert(0, str(root))
 from companion.config import Config
-from companion.scenario import ObstacleKind, load_scenario
+from companion.mission.scenario import ObstacleKind, load_scenario
 from companion.simulate import run_simulation
 from companion.supervisor import StaticPlannerBackend
 from companion.plan.planner import blocking_obstacles

@@ -34,7 +34,7 @@ from companion.link.codec import Codec  # noqa: E402
 from companion.link.codec import mavlink as M  # noqa: E402
 from companion.link.signing import Signing, SigningKey, timestamp_from_unix  # noqa: E402
 from companion.link.transport import pipe  # noqa: E402
-from companion.scenario import load_scenario  # noqa: E402
+from companion.mission.scenario import load_scenario  # noqa: E402
 from sitl import Mode, SimOptions, Simulator  # noqa: E402
 
 N = 20000

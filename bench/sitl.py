@@ -26,7 +26,7 @@ from bench._results import markdown_table, write_section  # noqa: E402
 from companion.link.codec import Codec  # noqa: E402
 from companion.link.codec import mavlink as M  # noqa: E402
 from companion.link.transport import pipe  # noqa: E402
-from companion.scenario import load_scenario  # noqa: E402
+from companion.mission.scenario import load_scenario  # noqa: E402
 from sitl import Mode, SimOptions, Simulator  # noqa: E402
 
 SIM_SECONDS = 60.0

@@ -46,9 +46,9 @@ The next step without a fault drives again.
 
 The corridor fence: after each new mission the route's corridor, grown by
 ``fence.margin_m``, goes to the autopilot as an inclusion polygon fence
-(:mod:`companion.fence`; ``[fence] upload = false`` turns it off); the result
+(:mod:`companion.mission.fence`; ``[fence] upload = false`` turns it off); the result
 goes out as ``STATUSTEXT`` and to the log. ``fence_enable`` also sets the
-autopilot's fence parameters (:data:`companion.fence.ENABLE_PARAMS`) once the
+autopilot's fence parameters (:data:`companion.mission.fence.ENABLE_PARAMS`) once the
 first fence is accepted; without it no parameter is ever written.
 
 ``companion run`` calls it from a wall-clock loop on a real link;
@@ -69,8 +69,6 @@ from companion.estimate.obstacles import ObstacleMap
 from companion.estimate.pose import PoseEstimate, PoseFilter, UpdateStatus
 from companion.estimate.scan import ObstacleDistanceScan, ScanStatus, scan_to_points
 from companion.estimate.seen import SeenSpace
-from companion.fence import ENABLE_PARAMS, corridor_fence_polygon, fence_items
-from companion.geodesy import LocalFrame, yaw_ned_to_enu
 from companion.link.client import (
     AutopilotFound,
     AutopilotLink,
@@ -86,7 +84,9 @@ from companion.link.client import (
 )
 from companion.link.codec import mavlink
 from companion.link.transport import Transport
-from companion.mission_items import MissionError, local_from_geo_route, route_from_items
+from companion.mission.fence import ENABLE_PARAMS, corridor_fence_polygon, fence_items
+from companion.mission.geodesy import LocalFrame, yaw_ned_to_enu
+from companion.mission.items import MissionError, local_from_geo_route, route_from_items
 from companion.supervisor import (
     AvoidanceMode,
     Backend,

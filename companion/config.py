@@ -5,7 +5,7 @@ Every table is a frozen dataclass of documented, range-checked parameters
 refused with a message naming it (``planner.gate_spacing_m: must be > 0 m, got 0``).
 Absent tables take their defaults. Example::
 
-    [vehicle]                 # companion.scenario.VehicleSpec
+    [vehicle]                 # companion.mission.scenario.VehicleSpec
     width_m = 2.0
     max_speed_m_s = 8
     [planner]                 # companion.plan.params.PlannerParams
@@ -27,7 +27,7 @@ Absent tables take their defaults. Example::
     [avoid]                   # companion.avoid.params.VOParams (velocity obstacles)
     [avoid_switching]         # companion.avoid.backend.VOBackendParams (when it drives)
     [progress]                # companion.control.progress.ProgressParams
-    [fence]                   # companion.fence.FenceParams (the corridor fence upload)
+    [fence]                   # companion.mission.fence.FenceParams (the corridor fence upload)
     upload = true
     margin_m = 3
 
@@ -49,10 +49,10 @@ from companion.control.pure_pursuit import PurePursuitParams
 from companion.estimate.obstacles import ObstacleMapParams
 from companion.estimate.pose import PoseFilterParams
 from companion.estimate.seen import SeenSpaceParams
-from companion.fence import FenceParams
 from companion.link.client import LinkParams
+from companion.mission.fence import FenceParams
+from companion.mission.scenario import VehicleSpec
 from companion.plan.params import PlannerParams
-from companion.scenario import VehicleSpec
 from companion.settings import build, load_toml, param
 from companion.supervisor import SupervisorParams
 

@@ -25,10 +25,9 @@ def _tables() -> list[tuple[str, str, type]]:
     from companion.control.pure_pursuit import PurePursuitParams
     from companion.estimate.obstacles import ObstacleMapParams
     from companion.estimate.pose import PoseFilterParams
-    from companion.fence import FenceParams
     from companion.link.client import LinkParams
-    from companion.plan.params import PlannerParams
-    from companion.scenario import (
+    from companion.mission.fence import FenceParams
+    from companion.mission.scenario import (
         MissionSpec,
         NoiseSpec,
         ObstacleSpec,
@@ -37,6 +36,7 @@ def _tables() -> list[tuple[str, str, type]]:
         SensorSpec,
         VehicleSpec,
     )
+    from companion.plan.params import PlannerParams
     from companion.supervisor import SupervisorParams
     from sitl.options import SimOptions
 

@@ -30,9 +30,9 @@ from companion.config import Config
 from companion.link.record import TimeBase
 from companion.link.signing import load_key
 from companion.link.transport import pipe
+from companion.mission.scenario import Scenario
 from companion.plan.types import Pose, Trajectory
 from companion.records import Records
-from companion.scenario import Scenario
 from companion.supervisor import AvoidanceMode
 from sitl import SimOptions, Simulator
 

@@ -41,6 +41,7 @@ from companion.control.pure_pursuit import PathTracker, PurePursuitParams
 from companion.estimate.obstacles import TrackedObstacle
 from companion.estimate.pose import PoseEstimate
 from companion.estimate.seen import SeenSpace
+from companion.mission.scenario import VehicleSpec
 from companion.plan.params import PlannerParams
 from companion.plan.planner import (
     PlanRequest,
@@ -50,7 +51,6 @@ from companion.plan.planner import (
     replan_path,
 )
 from companion.plan.types import Circle, Limits, Pose
-from companion.scenario import VehicleSpec
 from companion.settings import param
 
 __all__ = [

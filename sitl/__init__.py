@@ -12,7 +12,7 @@ Command line: ``python -m sitl --help`` (:mod:`sitl.__main__`).
 In-process (lockstep) use, e.g. by the companion's simulate harness::
 
     from companion.link.transport import pipe
-    from companion.scenario import load_scenario
+    from companion.mission.scenario import load_scenario
     from sitl import Mode, SimOptions, Simulator
 
     sim = Simulator(

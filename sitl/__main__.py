@@ -33,7 +33,7 @@ import time
 
 from companion.link.signing import load_key, timestamp_from_unix
 from companion.link.transport import TransportError, open_transport
-from companion.scenario import load_scenario
+from companion.mission.scenario import load_scenario
 from companion.settings import SettingsError
 
 from .options import Mode, SimOptions

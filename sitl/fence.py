@@ -22,8 +22,8 @@ import math
 
 import numpy as np
 
-from companion.geodesy import LocalFrame
 from companion.link.codec import mavlink
+from companion.mission.geodesy import LocalFrame
 
 __all__ = ["GeoFence", "TYPE_CIRCLE", "TYPE_POLYGON", "fence_names"]
 
@@ -56,7 +56,7 @@ class GeoFence:
     Parameters
     ----------
     items
-        The stored fence items (:class:`companion.mission_items.MissionItem`).
+        The stored fence items (:class:`companion.mission.items.MissionItem`).
     frame
         The simulator's local frame.
     """

@@ -58,7 +58,7 @@ import zlib
 from collections.abc import Callable
 
 from companion.link.codec import mavlink
-from companion.mission_items import MissionItem
+from companion.mission.items import MissionItem
 
 __all__ = [
     "store_item",

@@ -30,7 +30,7 @@ import random
 
 import numpy as np
 
-from companion.scenario import SensorSpec
+from companion.mission.scenario import SensorSpec
 
 __all__ = ["RangeSensor", "NO_RETURN_CM", "MIN_DISTANCE_CM", "MAX_RAYS"]
 

@@ -34,15 +34,15 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from companion.geodesy import LocalFrame
 from companion.link.codec import mavlink
 from companion.link.signing import READ_ONLY_MESSAGES, TICKS_PER_S, Signing
-from companion.mission_items import (
+from companion.mission.geodesy import LocalFrame
+from companion.mission.items import (
     MissionItem,
     geo_route_from_local,
     items_from_route,
 )
-from companion.scenario import Scenario
+from companion.mission.scenario import Scenario
 
 from . import guided as G
 from .fence import GeoFence, fence_names
@@ -153,7 +153,7 @@ class Simulator:
     Parameters
     ----------
     scenario
-        The world, vehicle and mission (:func:`companion.scenario.load_scenario`).
+        The world, vehicle and mission (:func:`companion.mission.scenario.load_scenario`).
     options
         Clock, impairment, start-up state and autopilot settings.
     endpoints

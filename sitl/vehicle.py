@@ -27,7 +27,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from companion.scenario import VehicleSpec
+from companion.mission.scenario import VehicleSpec
 
 __all__ = ["VehicleState", "VehicleModel"]
 

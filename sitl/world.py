@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from companion.scenario import ObstacleKind, ObstacleSpec, Scenario
+from companion.mission.scenario import ObstacleKind, ObstacleSpec, Scenario
 
 __all__ = [
     "ObstacleField",
@@ -38,7 +38,7 @@ __all__ = [
 class ObstacleField:
     """All obstacles of a scenario, positions evaluated together.
 
-    Positions agree with :meth:`companion.scenario.ObstacleSpec.position_at`.
+    Positions agree with :meth:`companion.mission.scenario.ObstacleSpec.position_at`.
     """
 
     def __init__(self, specs: tuple[ObstacleSpec, ...] | list[ObstacleSpec]):

@@ -67,7 +67,7 @@ class VehicleModel:
 
     @classmethod
     def from_spec(cls, spec) -> VehicleModel:
-        """From a :class:`companion.scenario.VehicleSpec`."""
+        """From a :class:`companion.mission.scenario.VehicleSpec`."""
         return cls(
             max_speed_m_s=spec.max_speed_m_s,
             max_tangential_accel_m_s2=spec.max_tangential_accel_m_s2,

@@ -12,7 +12,7 @@ infeasible plan), with a message a person understands on stderr and no traceback
 ``companion plan SCENARIO_OR_MISSION``
     Input: a scenario TOML (``configs/scenarios/*.toml``) or a mission file a ground
     station wrote (QGC WPL 110, QGC ``.plan``, DARPA RDDF; see
-    :mod:`companion.missions`). For a scenario, ``plan`` plans around *all* of the
+    :mod:`companion.mission.files`). For a scenario, ``plan`` plans around *all* of the
     scenario's obstacles as if known, at their positions at t = 0 (moving ones frozen
     there). In simulation the same obstacles are unknown to the vehicle until its
     sensor sees them; ``plan`` answers the question "what path would you take if you
@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.scenario import ObstacleSpec
+from companion.mission.scenario import ObstacleSpec
 from companion.settings import build, load_toml
 
 __all__ = ["Command", "COMMANDS", "PLUGINS", "CliError", "main", "build_parser"]
@@ -144,7 +144,7 @@ def load_plan_request(args: argparse.Namespace):
     start = None
     goal_speed = 0.0
     if _is_scenario(path):
-        from companion.scenario import load_scenario
+        from companion.mission.scenario import load_scenario
 
         scenario = load_scenario(path)
         name = scenario.name
@@ -160,7 +160,7 @@ def load_plan_request(args: argparse.Namespace):
                 0.0,
             )
     else:
-        from companion.missions import load_mission, mission_to_local
+        from companion.mission.files import load_mission, mission_to_local
 
         mission = load_mission(path, default_width_m=config.mission.default_width_m)
         local = mission_to_local(mission)
@@ -326,7 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``companion`` console script; returns the exit code."""
-    from companion.mission_items import MissionError
+    from companion.mission.items import MissionError
     from companion.settings import SettingsError
 
     parser = build_parser()

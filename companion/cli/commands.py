@@ -239,7 +239,7 @@ def _instants(text: str) -> tuple[float, ...]:
 
 def _simulate(args: argparse.Namespace, scenario_path: Path) -> int:
     from companion.config import load_config
-    from companion.scenario import load_scenario
+    from companion.mission.scenario import load_scenario
     from companion.simulate import exit_code, run_simulation
 
     logging.basicConfig(

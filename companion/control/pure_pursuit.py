@@ -39,7 +39,7 @@ import math
 import numpy as np
 
 from companion.control.progress import Progress, ProgressParams, project
-from companion.geodesy import wrap_angle
+from companion.mission.geodesy import wrap_angle
 from companion.plan.types import Trajectory
 from companion.settings import SettingsError, param
 

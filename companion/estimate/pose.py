@@ -16,9 +16,9 @@ own controllers enter as white process noise on every state.
 Measurements (each with its own time stamp ``t_s``):
 
 * position, east/north metres (``GLOBAL_POSITION_INT`` / ``GPS_RAW_INT``
-  through :class:`companion.geodesy.LocalFrame`);
+  through :class:`companion.mission.geodesy.LocalFrame`);
 * heading, ENU radians (``ATTITUDE.yaw`` is NED: convert with
-  :func:`companion.geodesy.yaw_ned_to_enu`); the innovation is wrapped;
+  :func:`companion.mission.geodesy.yaw_ned_to_enu`); the innovation is wrapped;
 * ground velocity, east/north m/s (``GLOBAL_POSITION_INT.vx, vy`` are NED cm/s:
   :func:`velocity_enu_from_ned_cm_s`), or a ground speed magnitude;
 * yaw rate, ENU rad/s (``ATTITUDE.yawspeed`` is about the NED down axis:
@@ -64,7 +64,7 @@ from collections.abc import Callable
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from companion.geodesy import ned_to_enu, wrap_angle
+from companion.mission.geodesy import ned_to_enu, wrap_angle
 from companion.plan.types import Pose, frozen_array
 from companion.settings import param
 
@@ -600,7 +600,7 @@ class PoseFilter:
         """Fuse a heading measurement (ENU radians; wrap-around handled).
 
         ``ATTITUDE.yaw`` is a NED (compass) angle: pass
-        ``companion.geodesy.yaw_ned_to_enu(msg.yaw)``.
+        ``companion.mission.geodesy.yaw_ned_to_enu(msg.yaw)``.
         """
         sigma = self.params.heading_sigma_rad if sigma_rad is None else float(sigma_rad)
         if not sigma > 0.0:

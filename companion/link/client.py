@@ -63,7 +63,7 @@ from companion.link.signing import (
 )
 from companion.link.transport import Transport
 from companion.link.upload import MissionUpload, ParamRequest, ParamSetter
-from companion.mission_items import MissionItem
+from companion.mission.items import MissionItem
 from companion.settings import SettingsError, param
 
 __all__ = [

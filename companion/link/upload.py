@@ -26,7 +26,7 @@ from collections.abc import Callable
 from typing import Any
 
 from companion.link.codec import mavlink
-from companion.mission_items import MissionItem
+from companion.mission.items import MissionItem
 
 __all__ = ["MissionUpload", "ParamSetter", "ParamRequest", "result_name"]
 

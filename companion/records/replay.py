@@ -325,7 +325,7 @@ def _driven_track(inbound: list[TlogRecord], app: Companion, tb: TimeBase, t0_s:
     else HOME_POSITION, else the first fix), heading_rad (ENU), speed_m_s, and the
     ENU yaw rate from ATTITUDE (interpolated to the fixes' times).
     """
-    from companion.geodesy import LocalFrame
+    from companion.mission.geodesy import LocalFrame
 
     fixes, yaw_rates = [], []
     home = None

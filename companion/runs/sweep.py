@@ -306,7 +306,7 @@ class RunTask:
     """One run of a sweep: a scenario, a seed, a mode and a parameter combination."""
 
     index: int
-    scenario: Any  # companion.scenario.Scenario
+    scenario: Any  # companion.mission.scenario.Scenario
     scenario_file: str
     seed: int
     mode: str
@@ -999,7 +999,7 @@ def run_command(args: argparse.Namespace) -> int:
     """``companion sweep``: exit 0 when every run finished, 1 when some failed or timed
     out, 2 for invalid input (raised), 130 when interrupted."""
     from companion.cli import CliError
-    from companion.scenario import load_scenario
+    from companion.mission.scenario import load_scenario
 
     try:
         if not 0 < args.physics_dt_s <= 0.05:

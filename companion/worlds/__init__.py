@@ -8,7 +8,7 @@
   command ``python -m companion.worlds.generate --out DIR --count N --seed S``
   that writes the kept scenarios as TOML.
 
-Both import only :mod:`companion.scenario`, :mod:`companion.settings`, numpy and
+Both import only :mod:`companion.mission.scenario`, :mod:`companion.settings`, numpy and
 the standard library: not the planner, so a world is judged independently of
 the code it is meant to test.
 """

@@ -1,6 +1,6 @@
 """Is a scenario solvable with full knowledge, and fair to a sensor-limited vehicle?
 
-Two pure functions of a :class:`companion.scenario.Scenario` (no clock, no
+Two pure functions of a :class:`companion.mission.scenario.Scenario` (no clock, no
 planner): the generator keeps a scenario only when both say ``ok``.
 
 :func:`solvable`: path-velocity decomposition with full knowledge of every
@@ -57,7 +57,7 @@ import math
 
 import numpy as np
 
-from companion.scenario import ObstacleSpec, Scenario
+from companion.mission.scenario import ObstacleSpec, Scenario
 from companion.settings import check_ranges, param
 
 __all__ = [

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.scenario import Scenario, VehicleSpec, parse_scenario
+from companion.mission.scenario import Scenario, VehicleSpec, parse_scenario
 
 __all__ = ["corner_scenario", "corner_table", "main"]
 

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.scenario import Scenario, compass_deg_to_enu_rad, parse_scenario
+from companion.mission.scenario import Scenario, compass_deg_to_enu_rad, parse_scenario
 from companion.worlds.check import CheckParams, fair, nominal_time_at_s, solvable
 
 __all__ = ["CLASSES", "Candidate", "generate", "dumps_toml", "main"]

@@ -8,7 +8,7 @@ import numpy as np
 from companion.avoid.backend import VOBackend, VOBackendParams, threats
 from companion.avoid.params import VOParams
 from companion.avoid.types import MovingTracks
-from companion.scenario import VehicleSpec
+from companion.mission.scenario import VehicleSpec
 from companion.supervisor import Supervisor, SupervisorParams, WorldView
 
 from ..companion.test_supervisor import ROUTE, estimate, make, obstacle

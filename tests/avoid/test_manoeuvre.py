@@ -245,7 +245,7 @@ def test_tracks_from_the_obstacle_map():
 
 
 def test_vehicle_model_from_spec():
-    from companion.scenario import VehicleSpec
+    from companion.mission.scenario import VehicleSpec
 
     v = VehicleModel.from_spec(VehicleSpec(width_m=2.0, length_m=3.0, max_yaw_rate_rad_s=1.2))
     assert (v.length_m, v.width_m, v.max_yaw_rate_rad_s) == (3.0, 2.0, 1.2)

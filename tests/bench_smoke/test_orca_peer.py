@@ -21,7 +21,7 @@ from bench.orca_peer import (  # noqa: E402
     run_orca,
     summarize,
 )
-from companion.scenario import load_scenario, parse_scenario  # noqa: E402
+from companion.mission.scenario import load_scenario, parse_scenario  # noqa: E402
 
 pytest.importorskip("pyrvo", reason=f"pyrvo is not importable; {INSTALL_HINT}")
 

@@ -9,8 +9,8 @@ from companion.control.progress import ProgressParams
 from companion.control.pure_pursuit import PurePursuitParams
 from companion.estimate.obstacles import TrackedObstacle
 from companion.estimate.pose import PoseEstimate
+from companion.mission.scenario import VehicleSpec
 from companion.plan.params import PlannerParams
-from companion.scenario import VehicleSpec
 from companion.supervisor import (
     AvoidanceMode,
     MissionRoute,

@@ -30,8 +30,8 @@ from companion.app import Companion
 from companion.config import Config
 from companion.link.codec import Codec, mavlink
 from companion.link.transport import pipe
-from companion.missions import scenario_to_items
-from companion.scenario import Scenario
+from companion.mission.files import scenario_to_items
+from companion.mission.scenario import Scenario
 from sitl import SimOptions, Simulator
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "sitl"))
@@ -378,8 +378,8 @@ def realtime_restart(procs: Processes, tmp_path: Path, scenario_path: Path, *, k
     """``python -m sitl --speedup 1``, MAVProxy uploads the plain WPL, ``companion run
     --engage``; ``kill -9`` it ``kill_after_s`` after it engaged; ``companion run`` (no
     ``--engage``) again. Returns the figures, the simulator's report and truth trace rows."""
-    from companion.missions import save_wpl
-    from companion.scenario import load_scenario
+    from companion.mission.files import save_wpl
+    from companion.mission.scenario import load_scenario
 
     scenario = load_scenario(scenario_path)
     wpl = save_wpl(scenario_mission(scenario, plain=True), tmp_path / "plain.waypoints")

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from companion.config import Config
-from companion.scenario import load_scenario
+from companion.mission.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _e2e_helpers import SCENARIOS, LockstepRig  # noqa: E402

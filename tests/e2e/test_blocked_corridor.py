@@ -11,7 +11,7 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from companion.scenario import ObstacleKind, ObstacleSpec, load_scenario
+from companion.mission.scenario import ObstacleKind, ObstacleSpec, load_scenario
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _e2e_helpers import SCENARIOS, LockstepRig  # noqa: E402

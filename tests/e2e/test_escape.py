@@ -26,7 +26,7 @@ from pathlib import Path
 
 import pytest
 
-from companion.scenario import ObstacleKind, ObstacleSpec, load_scenario
+from companion.mission.scenario import ObstacleKind, ObstacleSpec, load_scenario
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _e2e_helpers import SCENARIOS, LockstepRig  # noqa: E402

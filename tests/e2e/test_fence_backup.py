@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 
 from companion.config import Config
-from companion.fence import FenceParams, polygon_from_items
-from companion.geodesy import LocalFrame
 from companion.link.codec import mavlink as M
-from companion.scenario import load_scenario
+from companion.mission.fence import FenceParams, polygon_from_items
+from companion.mission.geodesy import LocalFrame
+from companion.mission.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _e2e_helpers import REPO, SCENARIOS, LockstepRig  # noqa: E402

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from companion.config import Config
-from companion.scenario import load_scenario
+from companion.mission.scenario import load_scenario
 from companion.simulate import _cross_track
 
 sys.path.insert(0, str(Path(__file__).parent))

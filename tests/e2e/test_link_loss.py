@@ -21,7 +21,7 @@ import pytest
 
 from companion.config import Config
 from companion.link.client import RoverMode
-from companion.scenario import load_scenario
+from companion.mission.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _e2e_helpers import SCENARIOS, LockstepRig, scenario_mission  # noqa: E402

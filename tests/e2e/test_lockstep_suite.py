@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from companion.config import Config
-from companion.scenario import ObstacleKind, load_scenario
+from companion.mission.scenario import ObstacleKind, load_scenario
 from companion.simulate import run_simulation
 from companion.supervisor import AvoidanceMode
 from sitl.trace import read_trace

@@ -20,7 +20,7 @@ import pytest
 from companion.config import Config
 from companion.link.client import AutopilotLink, LinkParams, MissionDownloaded
 from companion.link.transport import pipe
-from companion.scenario import load_scenario
+from companion.mission.scenario import load_scenario
 from companion.simulate import run_simulation
 from sitl import SimOptions, Simulator
 

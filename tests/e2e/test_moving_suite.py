@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 from companion.config import Config
-from companion.scenario import load_scenario
+from companion.mission.scenario import load_scenario
 from companion.simulate import run_simulation
 from companion.supervisor import AvoidanceMode
 

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 import shapely
 
-from companion.fence import polygon_from_items
-from companion.geodesy import LocalFrame
 from companion.link.codec import mavlink as M
-from companion.scenario import load_scenario
+from companion.mission.fence import polygon_from_items
+from companion.mission.geodesy import LocalFrame
+from companion.mission.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).parent))
 sys.path.insert(0, str(Path(__file__).parents[1] / "sitl"))

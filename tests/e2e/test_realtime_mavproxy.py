@@ -8,7 +8,7 @@
 * ``companion run --connect udpout:... --engage`` starts first: it finds the
   autopilot, downloads the home-only mission and waits;
 * MAVProxy, headless, uploads the scenario's mission as a QGC WPL 110 file
-  (written by ``companion.missions.write_scenario_missions``, with the
+  (written by ``companion.mission.files.write_scenario_missions``, with the
   corridor-width items), as a ground station would;
 * the companion sees ``MISSION_CURRENT.mission_id`` change, downloads the new
   mission, arms, switches to GUIDED, and drives the paper's Fig. 13 route
@@ -26,8 +26,8 @@ from pathlib import Path
 
 import pytest
 
-from companion.missions import write_scenario_missions
-from companion.scenario import load_scenario
+from companion.mission.files import write_scenario_missions
+from companion.mission.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _e2e_helpers import SCENARIOS, Processes  # noqa: E402

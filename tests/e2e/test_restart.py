@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.scenario import load_scenario
+from companion.mission.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _e2e_helpers import SCENARIOS, M, lockstep_restart, scenario_mission  # noqa: E402

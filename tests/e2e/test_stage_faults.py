@@ -23,7 +23,7 @@ import pytest
 
 from companion.config import Config
 from companion.control.pure_pursuit import PathTracker
-from companion.scenario import load_scenario
+from companion.mission.scenario import load_scenario
 from companion.simulate import run_simulation
 
 sys.path.insert(0, str(Path(__file__).parent))

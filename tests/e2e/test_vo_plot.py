@@ -25,7 +25,7 @@ from companion.avoid.snapshot import VOSource
 from companion.avoid.types import MovingTracks, VehicleModel
 from companion.cli import main
 from companion.config import Config
-from companion.scenario import load_scenario
+from companion.mission.scenario import load_scenario
 from companion.simulate import run_simulation
 
 sys.path.insert(0, str(Path(__file__).parent))

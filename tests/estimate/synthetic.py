@@ -19,7 +19,7 @@ import numpy as np
 
 from companion.estimate.pose import PoseFilter, PoseFilterParams, velocity_enu_from_ned_cm_s
 from companion.estimate.scan import MAV_FRAME_BODY_FRD, NO_RETURN_CM, ObstacleDistanceScan
-from companion.geodesy import LocalFrame, wrap_angle, yaw_enu_to_ned, yaw_ned_to_enu
+from companion.mission.geodesy import LocalFrame, wrap_angle, yaw_enu_to_ned, yaw_ned_to_enu
 
 FRAME = LocalFrame(47.3977, 8.5456, 488.0)
 

@@ -12,7 +12,7 @@ from companion.estimate.pose import (
     velocity_enu_from_ned_cm_s,
     yaw_rate_enu_from_ned,
 )
-from companion.geodesy import wrap_angle, yaw_enu_to_ned, yaw_ned_to_enu
+from companion.mission.geodesy import wrap_angle, yaw_enu_to_ned, yaw_ned_to_enu
 from companion.settings import SettingsError, build
 
 

@@ -27,9 +27,9 @@ from companion.config import load_config
 from companion.link.client import AutopilotLink, LinkParams
 from companion.link.codec import Codec, mavlink
 from companion.link.transport import pipe
-from companion.mission_items import MissionError
-from companion.missions import parse_mission
-from companion.scenario import load_scenario
+from companion.mission.files import parse_mission
+from companion.mission.items import MissionError
+from companion.mission.scenario import load_scenario
 from companion.settings import SettingsError
 
 REPO = Path(__file__).resolve().parents[2]

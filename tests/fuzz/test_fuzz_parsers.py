@@ -24,8 +24,8 @@ import contextlib
 import _targets as T  # noqa: E402
 
 from companion.link.codec import Codec  # noqa: E402
-from companion.mission_items import MissionError  # noqa: E402
-from companion.missions import parse_mission  # noqa: E402
+from companion.mission.files import parse_mission  # noqa: E402
+from companion.mission.items import MissionError  # noqa: E402
 from companion.settings import SettingsError, load_toml  # noqa: E402
 
 
@@ -177,7 +177,7 @@ def test_regression_a_script_item_with_a_nan_param1_is_no_corridor_item():
     item (a .plan's ``null`` param, or such an item downloaded from an autopilot): a
     ValueError instead of a route (and in the companion a mission load that failed on
     every step)."""
-    from companion.mission_items import MissionItem, route_from_items
+    from companion.mission.items import MissionItem, route_from_items
 
     home = MissionItem(seq=0, command=16, frame=0, x_lat_deg=37.0, y_lon_deg=-122.0)
     script = MissionItem(seq=1, command=217, frame=2, param1=float("nan"), param2=9.0)

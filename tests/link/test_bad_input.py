@@ -15,7 +15,7 @@ from pathlib import Path
 from companion.link.client import AutopilotLink, LinkParams, MissionDownloaded
 from companion.link.codec import Codec
 from companion.link.transport import UdpTransport, pipe
-from companion.scenario import load_scenario
+from companion.mission.scenario import load_scenario
 from sitl import SimOptions, Simulator
 
 REPO = Path(__file__).parents[2]

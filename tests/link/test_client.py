@@ -11,7 +11,6 @@ from pathlib import Path
 
 import pytest
 
-from companion.geodesy import LocalFrame
 from companion.link.client import (
     AutopilotFound,
     AutopilotLink,
@@ -26,8 +25,9 @@ from companion.link.client import (
 )
 from companion.link.codec import mavlink
 from companion.link.transport import pipe
-from companion.mission_items import geo_route_from_local, items_from_route, route_from_items
-from companion.scenario import load_scenario
+from companion.mission.geodesy import LocalFrame
+from companion.mission.items import geo_route_from_local, items_from_route, route_from_items
+from companion.mission.scenario import load_scenario
 from sitl import Mode, SimOptions, Simulator
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "sitl"))

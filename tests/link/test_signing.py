@@ -25,7 +25,7 @@ from companion.link.signing import (
     timestamp_from_unix,
 )
 from companion.link.transport import pipe
-from companion.scenario import load_scenario
+from companion.mission.scenario import load_scenario
 from companion.settings import SettingsError
 from sitl import SimOptions, Simulator
 

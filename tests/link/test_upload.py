@@ -15,7 +15,7 @@ from companion.link.client import (
 from companion.link.codec import Codec
 from companion.link.codec import mavlink as M
 from companion.link.transport import pipe
-from companion.mission_items import MissionItem
+from companion.mission.items import MissionItem
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_client import Rig  # noqa: E402

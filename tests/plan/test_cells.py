@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import shapely
 
+from companion.mission.scenario import load_scenario
 from companion.plan.cells import CellKind, decompose_route
 from companion.plan.route import prepare_route
 from companion.plan.types import PlanStatus, Route
-from companion.scenario import load_scenario
 
 SCENARIOS = sorted(glob.glob("configs/scenarios/*.toml"))
 

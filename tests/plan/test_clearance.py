@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import shapely
 
+from companion.mission.scenario import load_scenario
 from companion.plan.cells import decompose_route
 from companion.plan.clearance import SegmentChecker
 from companion.plan.route import prepare_route
 from companion.plan.types import Circle, Route
-from companion.scenario import load_scenario
 
 
 def scenario_checker(path, margin=0.25):

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from companion.control.pure_pursuit import PathTracker
+from companion.mission.scenario import load_scenario
 from companion.plan.escape import lead_ins
 from companion.plan.planner import (
     PlanRequest,
@@ -26,7 +27,6 @@ from companion.plan.planner import (
 )
 from companion.plan.trajectory import build_trajectory
 from companion.plan.types import Circle, Limits, PlanStatus, Pose, Trajectory
-from companion.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 LIMITS = Limits(max_speed_m_s=10.0, max_tangential_accel_m_s2=3.0, max_radial_accel_m_s2=5.0)

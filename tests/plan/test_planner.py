@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from companion.mission.scenario import load_scenario
 from companion.plan.clearance import SegmentChecker
 from companion.plan.params import PlannerParams
 from companion.plan.planner import (
@@ -19,7 +20,6 @@ from companion.plan.planner import (
     replan_path,
 )
 from companion.plan.types import Circle, Limits, PlanStatus, Pose, Trajectory
-from companion.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 LIMITS = Limits(max_speed_m_s=10.0, max_tangential_accel_m_s2=3.0, max_radial_accel_m_s2=5.0)

@@ -13,13 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from companion.mission.scenario import load_scenario
 from companion.plan import bezier
 from companion.plan import smooth as sm
 from companion.plan.cells import decompose_route
 from companion.plan.planner import PlanRequest, path_blocked, plan_path, replan_path
 from companion.plan.stages import StageKind, build_stages
 from companion.plan.types import Circle, Limits, Pose, Route
-from companion.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 LIMITS = Limits(max_speed_m_s=10.0, max_tangential_accel_m_s2=3.0, max_radial_accel_m_s2=5.0)

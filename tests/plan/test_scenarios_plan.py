@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 import shapely
 
+from companion.mission.scenario import load_scenario
 from companion.plan.planner import PlanRequest, plan_path
 from companion.plan.types import Circle, Limits, Pose
-from companion.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = sorted((ROOT / "configs" / "scenarios").glob("*.toml"))

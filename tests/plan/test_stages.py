@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
+from companion.mission.scenario import load_scenario
 from companion.plan.cells import CellKind, decompose_route
 from companion.plan.clearance import SegmentChecker
 from companion.plan.route import prepare_route
 from companion.plan.stages import GateSettings, StageKind, build_stages
 from companion.plan.types import Circle, PlanStatus, Route
-from companion.scenario import load_scenario
 
 # Fig. 8-like route, already shrunk: legs 16, 12, 16, 12 m wide.
 ROUTE = Route(

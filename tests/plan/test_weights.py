@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import shapely
 
+from companion.mission.scenario import load_scenario
 from companion.plan.planner import PlanRequest, plan_path
 from companion.plan.types import Circle, Limits, Pose
-from companion.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:

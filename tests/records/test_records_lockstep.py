@@ -199,7 +199,7 @@ def test_inferred_instants_fill_silent_steps():
 
 def test_a_failing_record_hook_changes_no_decision():
     from companion.config import Config
-    from companion.scenario import load_scenario
+    from companion.mission.scenario import load_scenario
     from companion.simulate import run_simulation
 
     class Broken:

@@ -20,9 +20,9 @@ from pathlib import Path
 import pytest
 
 from companion.config import Config
+from companion.mission.scenario import load_scenario
 from companion.plan.params import PlannerParams
 from companion.runs import sweep
-from companion.scenario import load_scenario
 from companion.settings import SettingsError
 from companion.simulate import run_simulation
 

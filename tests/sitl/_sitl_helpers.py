@@ -22,8 +22,8 @@ from pathlib import Path
 
 from companion.link.codec import Codec, mavlink
 from companion.link.transport import open_transport, pipe, wait_readable
-from companion.mission_items import MissionItem
-from companion.scenario import load_scenario
+from companion.mission.items import MissionItem
+from companion.mission.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIOS = REPO / "configs" / "scenarios"

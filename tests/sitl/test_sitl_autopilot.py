@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from _sitl_helpers import LockstepPeer, command_long, scenario, set_mode, wait_ack, wrap
 
-from companion.geodesy import LocalFrame
 from companion.link.codec import mavlink as M
+from companion.mission.geodesy import LocalFrame
 from sitl import Mode, SimOptions, Simulator
 
 SC = scenario("paper-fig20")
@@ -255,7 +255,7 @@ def test_auto_follows_do_jump_and_do_change_speed():
 
     from _sitl_helpers import MissionClient
 
-    from companion.mission_items import MissionItem
+    from companion.mission.items import MissionItem
 
     items = [
         MissionItem(**wp_item(0, 0, 0)),

@@ -17,9 +17,9 @@ from _sitl_helpers import (
     velocity_yaw_rate,
 )
 
-from companion.geodesy import LocalFrame
 from companion.link.codec import mavlink as M
-from companion.mission_items import geo_route_from_local, items_from_route
+from companion.mission.geodesy import LocalFrame
+from companion.mission.items import geo_route_from_local, items_from_route
 from sitl.trace import read_trace
 
 FIG20 = str(SCENARIOS / "paper-fig20.toml")

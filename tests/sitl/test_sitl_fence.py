@@ -11,7 +11,7 @@ import pytest
 from _sitl_helpers import LockstepPeer, MissionClient, scenario, velocity_yaw_rate
 
 from companion.link.codec import mavlink as M
-from companion.mission_items import MissionItem
+from companion.mission.items import MissionItem
 from sitl import Mode, SimOptions, Simulator
 
 HALF_M = 15.0  # the square fence: the start +- 15 m

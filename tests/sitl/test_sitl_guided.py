@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from _sitl_helpers import LockstepPeer, scenario, velocity_yaw_rate, wrap
 
-from companion.geodesy import LocalFrame
 from companion.link.codec import mavlink as M
+from companion.mission.geodesy import LocalFrame
 from sitl import Mode, SimOptions, Simulator
 
 

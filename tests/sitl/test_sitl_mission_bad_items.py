@@ -9,7 +9,7 @@ one); the repeat of the item just stored is ignored and the next re-requested
 from _sitl_helpers import LockstepPeer, scenario
 
 from companion.link.codec import mavlink as M
-from companion.mission_items import MissionItem
+from companion.mission.items import MissionItem
 from sitl import SimOptions, Simulator
 
 SC = scenario("paper-fig20")

@@ -5,9 +5,9 @@ import math
 import pytest
 from _sitl_helpers import LockstepPeer, MissionClient, scenario
 
-from companion.geodesy import LocalFrame
 from companion.link.codec import mavlink as M
-from companion.mission_items import (
+from companion.mission.geodesy import LocalFrame
+from companion.mission.items import (
     CORRIDOR_SCRIPT_ID,
     MissionItem,
     geo_route_from_local,

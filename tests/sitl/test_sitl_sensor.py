@@ -7,7 +7,7 @@ import pytest
 from _sitl_helpers import LockstepPeer, scenario
 
 from companion.link.codec import mavlink as M
-from companion.scenario import SensorSpec, parse_scenario
+from companion.mission.scenario import SensorSpec, parse_scenario
 from sitl import SimOptions, Simulator
 from sitl.sensor import NO_RETURN_CM, RangeSensor
 

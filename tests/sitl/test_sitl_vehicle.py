@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from companion.scenario import VehicleSpec
+from companion.mission.scenario import VehicleSpec
 from sitl.vehicle import VehicleModel
 
 

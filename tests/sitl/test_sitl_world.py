@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from _sitl_helpers import scenario
 
-from companion.scenario import ObstacleKind, ObstacleSpec, parse_scenario
+from companion.mission.scenario import ObstacleKind, ObstacleSpec, parse_scenario
 from sitl.world import Corridor, ObstacleField, TruthMonitor, body_clearances, body_outline
 
 

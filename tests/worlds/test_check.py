@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.scenario import load_scenario, parse_scenario
+from companion.mission.scenario import load_scenario, parse_scenario
 from companion.worlds.check import (
     CheckParams,
     fair,

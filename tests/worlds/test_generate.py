@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.scenario import ObstacleKind, load_scenario
+from companion.mission.scenario import ObstacleKind, load_scenario
 from companion.worlds.check import fair, nominal_time_at_s, route_length_m, solvable
 from companion.worlds.generate import CLASSES, dumps_toml, generate, main
 

@@ -5,13 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from companion.mission_items import CORRIDOR_SCRIPT_ID, MissionError, MissionItem
-from companion.missions import (
+from companion.mission.files import (
     MissionFormat,
     load_mission,
     mission_to_local,
     save_wpl,
 )
+from companion.mission.items import CORRIDOR_SCRIPT_ID, MissionError, MissionItem
 
 # WGS84
 A_M = 6378137.0

@@ -4,9 +4,9 @@ import math
 
 import pytest
 
-from companion.geodesy import LocalFrame
 from companion.link.codec import Codec, mavlink
-from companion.mission_items import (
+from companion.mission.geodesy import LocalFrame
+from companion.mission.items import (
     CORRIDOR_SCRIPT_ID,
     MissionError,
     MissionItem,

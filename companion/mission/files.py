@@ -1,12 +1,12 @@
 """Mission files a ground-station user already has: QGC WPL 110, QGC ``.plan``, DARPA RDDF.
 
 Readers turn a file into a :class:`MissionFile`: the list of
-:class:`~companion.mission_items.MissionItem` (seq 0 is home, as on ArduPilot),
-the :class:`~companion.mission_items.GeoRoute` they describe (home, then every
+:class:`~companion.mission.items.MissionItem` (seq 0 is home, as on ArduPilot),
+the :class:`~companion.mission.items.GeoRoute` they describe (home, then every
 ``NAV_WAYPOINT``; corridor widths and speed limits from the corridor items of
-:mod:`companion.mission_items`, param1 = 9110) and the origin of the local
+:mod:`companion.mission.items`, param1 = 9110) and the origin of the local
 frame (home). Writers produce files MAVProxy (``wp load``) and QGroundControl
-open. Every malformed input raises :class:`~companion.mission_items.MissionError`
+open. Every malformed input raises :class:`~companion.mission.items.MissionError`
 whose message names the file, the line or item, and the field::
 
     mission.txt line 4: latitude 123.0 out of range -90..90
@@ -67,9 +67,9 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from companion.geodesy import LocalFrame
 from companion.link.codec import mavlink
-from companion.mission_items import (
+from companion.mission.geodesy import LocalFrame
+from companion.mission.items import (
     CORRIDOR_SCRIPT_ID,
     MAV_CMD_DO_SEND_SCRIPT_MESSAGE,
     MAV_CMD_NAV_WAYPOINT,
@@ -83,7 +83,7 @@ from companion.mission_items import (
 )
 
 if TYPE_CHECKING:
-    from companion.scenario import Scenario
+    from companion.mission.scenario import Scenario
 
 __all__ = [
     "MissionFormat",
@@ -172,7 +172,7 @@ class MissionFile:
         The mission in seq order; seq 0 is home.
     route : GeoRoute
         Home then every ``NAV_WAYPOINT``, with per-leg widths (m) and speed
-        limits (m/s, 0 = none), from :func:`~companion.mission_items.route_from_items`.
+        limits (m/s, 0 = none), from :func:`~companion.mission.items.route_from_items`.
     origin : LocalFrame
         The local frame to plan in: home's latitude, longitude (deg) and
         altitude (m, taken as the ellipsoid height).
@@ -672,7 +672,7 @@ def route_from_rddf_rows(rows: Sequence[RddfRow], *, source: str = "<rddf>") -> 
     waypoint i + 1; the final waypoint's values govern no segment and are not
     used. The segment's corridor is its centre line inflated by the LBO on
     each side (full width = 2 x LBO), the stadium of
-    :mod:`companion.scenario`.
+    :mod:`companion.mission.scenario`.
 
     Sources. The RDDF is defined in the DARPA Grand Challenge 2004 and 2005
     rules (DARPA, "Route Data Definition File"); that document was not
@@ -924,7 +924,7 @@ def scenario_to_items(scenario: Scenario) -> list[MissionItem]:
     Parameters
     ----------
     scenario
-        A loaded scenario (:func:`companion.scenario.load_scenario`).
+        A loaded scenario (:func:`companion.mission.scenario.load_scenario`).
     """
     origin = scenario.origin
     frame = LocalFrame(origin.lat_deg, origin.lon_deg, origin.alt_m)

@@ -1,4 +1,4 @@
-"""The corridor fence polygon and its mission items (companion/fence.py)."""
+"""The corridor fence polygon and its mission items (companion/mission/fence.py)."""
 
 from pathlib import Path
 
@@ -6,15 +6,15 @@ import numpy as np
 import pytest
 import shapely
 
-from companion.fence import (
+from companion.link.codec import Codec, mavlink
+from companion.mission.fence import (
     FenceError,
     corridor_fence_polygon,
     fence_items,
     polygon_from_items,
 )
-from companion.geodesy import LocalFrame
-from companion.link.codec import Codec, mavlink
-from companion.scenario import load_scenario
+from companion.mission.geodesy import LocalFrame
+from companion.mission.scenario import load_scenario
 from sitl.missions import FENCE, item_from_message, store_item
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "configs" / "scenarios"

@@ -1,7 +1,7 @@
 """MAVProxy ``wp load`` then ``wp save`` through a running ``python -m sitl``.
 
 A real ground station (MAVProxy 1.8.75, headless) uploads a QGC WPL 110 file
-written by :func:`companion.missions.save_wpl` to the simulator over UDP on
+written by :func:`companion.mission.files.save_wpl` to the simulator over UDP on
 127.0.0.1, downloads it again with ``wp save``, and the file it writes reads
 back to the same route: the corridor widths survive the autopilot.
 
@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.mission_items import MAV_CMD_NAV_WAYPOINT
-from companion.missions import load_mission, mission_to_local, save_wpl, scenario_to_items
-from companion.scenario import load_scenario
+from companion.mission.files import load_mission, mission_to_local, save_wpl, scenario_to_items
+from companion.mission.items import MAV_CMD_NAV_WAYPOINT
+from companion.mission.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")

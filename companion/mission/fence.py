@@ -33,9 +33,9 @@ import shapely
 import shapely.geometry.polygon
 import shapely.ops
 
-from companion.geodesy import LocalFrame
 from companion.link.codec import mavlink
-from companion.mission_items import MissionItem
+from companion.mission.geodesy import LocalFrame
+from companion.mission.items import MissionItem
 from companion.settings import param
 
 __all__ = [

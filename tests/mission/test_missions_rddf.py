@@ -3,9 +3,7 @@
 import numpy as np
 import pytest
 
-from companion.geodesy import LocalFrame
-from companion.mission_items import MissionError
-from companion.missions import (
+from companion.mission.files import (
     FEET_TO_M,
     MPH_TO_M_S,
     MissionFormat,
@@ -13,6 +11,8 @@ from companion.missions import (
     mission_to_local,
     parse_mission,
 )
+from companion.mission.geodesy import LocalFrame
+from companion.mission.items import MissionError
 
 FRAME = LocalFrame(35.0, -117.0)
 # local (east, north) of the waypoints, m

@@ -1,6 +1,6 @@
 """Regenerate the sample mission files in ``configs/missions/`` from the shipped scenarios.
 
-Run from the repository root: ``.venv/bin/python tests/missions/make_samples.py``.
+Run from the repository root: ``.venv/bin/python tests/mission/make_samples.py``.
 ``test_missions_samples.py`` checks that the committed files equal what this writes.
 
 * ``paper-fig20.waypoints`` / ``hairpin.waypoints`` / ``paper-fig13.waypoints``: QGC WPL 110
@@ -24,14 +24,14 @@ ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from companion.geodesy import LocalFrame  # noqa: E402
-from companion.missions import (  # noqa: E402
+from companion.mission.files import (  # noqa: E402
     FEET_TO_M,
     save_plan,
     save_wpl,
     scenario_to_items,
 )
-from companion.scenario import load_scenario  # noqa: E402
+from companion.mission.geodesy import LocalFrame  # noqa: E402
+from companion.mission.scenario import load_scenario  # noqa: E402
 
 SCENARIOS = ROOT / "configs" / "scenarios"
 MISSIONS = ROOT / "configs" / "missions"

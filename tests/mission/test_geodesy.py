@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from companion.geodesy import (
+from companion.mission.geodesy import (
     LocalFrame,
     enu_to_ned,
     ned_to_enu,

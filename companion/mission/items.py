@@ -32,8 +32,8 @@ import math
 
 import numpy as np
 
-from companion.geodesy import LocalFrame
 from companion.link.codec import mavlink
+from companion.mission.geodesy import LocalFrame
 
 __all__ = [
     "CORRIDOR_SCRIPT_ID",

@@ -7,14 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from companion.geodesy import LocalFrame
-from companion.mission_items import CORRIDOR_SCRIPT_ID, MissionError
-from companion.missions import (
+from companion.mission.files import (
     MissionFormat,
     load_mission,
     mission_to_local,
     save_plan,
 )
+from companion.mission.geodesy import LocalFrame
+from companion.mission.items import CORRIDOR_SCRIPT_ID, MissionError
 
 HOME = [37.0, -122.0, 12.5]
 FRAME = LocalFrame(*HOME)

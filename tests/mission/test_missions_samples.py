@@ -6,9 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.geodesy import LocalFrame
-from companion.mission_items import MAV_CMD_DO_SEND_SCRIPT_MESSAGE, MAV_CMD_NAV_WAYPOINT
-from companion.missions import (
+from companion.mission.files import (
     MPH_TO_M_S,
     MissionFormat,
     load_mission,
@@ -16,7 +14,9 @@ from companion.missions import (
     scenario_to_items,
     write_scenario_missions,
 )
-from companion.scenario import load_scenario
+from companion.mission.geodesy import LocalFrame
+from companion.mission.items import MAV_CMD_DO_SEND_SCRIPT_MESSAGE, MAV_CMD_NAV_WAYPOINT
+from companion.mission.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = sorted((ROOT / "configs" / "scenarios").glob("*.toml"))

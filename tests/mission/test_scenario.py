@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from companion.scenario import (
+from companion.mission.scenario import (
     ObstacleKind,
     ScenarioError,
     compass_deg_to_enu_rad,
@@ -16,8 +16,8 @@ from companion.scenario import (
     parse_scenario,
 )
 
-SCENARIOS = sorted(Path(__file__).parents[1].joinpath("configs", "scenarios").glob("*.toml"))
-FIG20 = Path(__file__).parents[1] / "configs" / "scenarios" / "paper-fig20.toml"
+SCENARIOS = sorted(Path(__file__).parents[2].joinpath("configs", "scenarios").glob("*.toml"))
+FIG20 = Path(__file__).parents[2] / "configs" / "scenarios" / "paper-fig20.toml"
 
 
 def _fig20() -> dict:
