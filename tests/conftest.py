@@ -32,6 +32,21 @@ def load_module():
     return _load_module
 
 
+@pytest.fixture
+def processes():
+    """Real processes a test starts (:class:`_e2e_helpers.Processes`): all stopped at
+    the end, their output printed (pytest shows it when the test failed)."""
+    from pathlib import Path
+
+    helpers = _load_module("_e2e_helpers", Path(__file__).parent / "e2e" / "_e2e_helpers.py")
+    procs = helpers.Processes()
+    try:
+        yield procs
+    finally:
+        procs.stop_all()
+        print(procs.output())
+
+
 def _hypothesis_profiles() -> None:
     """``ci`` (default): few examples, no deadline, derandomised (CI stays in budget);
     ``long``: ``HYPOTHESIS_PROFILE=long pytest tests/fuzz tests/plan/test_plan_properties.py``."""

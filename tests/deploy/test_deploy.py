@@ -31,7 +31,7 @@ import pytest
 from companion.cli import build_parser
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "e2e"))
-from _e2e_helpers import SCENARIOS, Processes  # noqa: E402
+from _e2e_helpers import SCENARIOS  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 DEPLOY = REPO / "configs" / "deploy"
@@ -108,16 +108,6 @@ def _free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-@pytest.fixture
-def processes():
-    procs = Processes()
-    try:
-        yield procs
-    finally:
-        procs.stop_all()
-        print(procs.output())
 
 
 @pytest.mark.parametrize("how", ["SIGTERM", "SIGKILL"])

@@ -10,7 +10,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 import shapely
 
 from companion.link.codec import mavlink as M
@@ -20,20 +19,10 @@ from companion.mission.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).parent))
 sys.path.insert(0, str(Path(__file__).parents[1] / "sitl"))
-from _e2e_helpers import SCENARIOS, Processes  # noqa: E402
+from _e2e_helpers import SCENARIOS  # noqa: E402
 from _sitl_helpers import MissionClient, UdpPeer  # noqa: E402
 
 SCENARIO = SCENARIOS / "paper-fig13.toml"
-
-
-@pytest.fixture
-def processes():
-    procs = Processes()
-    try:
-        yield procs
-    finally:
-        procs.stop_all()
-        print(procs.output())
 
 
 def test_companion_run_fence_enable_uploads_the_fence_and_sets_the_params(processes):

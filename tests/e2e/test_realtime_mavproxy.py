@@ -30,21 +30,11 @@ from companion.mission.files import write_scenario_missions
 from companion.mission.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _e2e_helpers import SCENARIOS, Processes  # noqa: E402
+from _e2e_helpers import SCENARIOS  # noqa: E402
 
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
 SCENARIO = SCENARIOS / "paper-fig13.toml"
 WALL_LIMIT_S = 120.0  # simulated = wall time; the run itself takes about 28 s
-
-
-@pytest.fixture
-def processes():
-    procs = Processes()
-    try:
-        yield procs
-    finally:
-        procs.stop_all()
-        print(procs.output())  # shown by pytest when the test failed
 
 
 @pytest.mark.skipif(not MAVPROXY.exists(), reason="MAVProxy not installed in the venv")

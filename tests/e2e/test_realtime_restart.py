@@ -31,22 +31,11 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _e2e_helpers import (  # noqa: E402
     MAVPROXY,
     SCENARIOS,
-    Processes,
     realtime_link_outage,
     realtime_restart,
 )
 
 SCENARIO = SCENARIOS / "paper-fig13.toml"
-
-
-@pytest.fixture
-def processes():
-    procs = Processes()
-    try:
-        yield procs
-    finally:
-        procs.stop_all()
-        print(procs.output())  # shown by pytest when the test failed
 
 
 @pytest.mark.skipif(not MAVPROXY.exists(), reason="MAVProxy not installed in the venv")

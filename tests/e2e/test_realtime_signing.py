@@ -22,27 +22,15 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
-
 from companion.link.codec import Codec, mavlink
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _e2e_helpers import SCENARIOS, Processes  # noqa: E402
+from _e2e_helpers import SCENARIOS  # noqa: E402
 
 M = mavlink
 SCENARIO = SCENARIOS / "paper-fig13.toml"
 PASSPHRASE = "realtime signing test passphrase"
 RUN_S = 17.0  # simulated = wall seconds the simulator runs
-
-
-@pytest.fixture
-def processes():
-    procs = Processes()
-    try:
-        yield procs
-    finally:
-        procs.stop_all()
-        print(procs.output())
 
 
 class Attacker:

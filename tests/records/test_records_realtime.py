@@ -19,22 +19,12 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "e2e"))
-from _e2e_helpers import REPO, SCENARIOS, Processes  # noqa: E402
+from _e2e_helpers import REPO, SCENARIOS  # noqa: E402
 
 BIN = Path(sys.executable).parent
 MAVLOGDUMP = BIN / "mavlogdump.py"
 MAVPROXY = BIN / "mavproxy.py"
 SCENARIO = SCENARIOS / "paper-fig13.toml"
-
-
-@pytest.fixture
-def processes():
-    procs = Processes()
-    try:
-        yield procs
-    finally:
-        procs.stop_all()
-        print(procs.output())  # shown by pytest when the test failed
 
 
 def _sitl(processes, *extra):
