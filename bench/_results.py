@@ -48,9 +48,11 @@ def write_section(
 ) -> None:
     """Print ``body`` and store it as section ``name`` of bench/RESULTS.md.
 
-    ``level``: the heading level of ``title`` (2: ``##``). ``parent``: a ``##`` heading
-    the section belongs under; a new section goes at the end of the parent's part (the
-    parent heading is added at the end of the file when missing).
+    ``level``: the heading level of ``title`` (2: ``##``). ``parent``: the title of
+    the heading (of any level above ``level``) the section belongs under; a new
+    section goes at the end of the parent's part, which ends at the next heading of
+    the parent's level or above (a missing parent is added at the end of the file,
+    at level ``level - 1``). A section already in the file is replaced where it is.
     """
     text = f"{'#' * level} {title}\n\n{machine_line()}\n\n{body.strip()}\n"
     print(text)
@@ -64,42 +66,18 @@ def write_section(
     elif parent is None:
         new = old.rstrip() + "\n\n" + block + "\n"
     else:
-        head = re.search(rf"^## {re.escape(parent)}[ \t]*$", old, re.M)
+        head = re.search(rf"^(#{{1,{level - 1}}}) {re.escape(parent)}[ \t]*$", old, re.M)
         if head is None:
-            new = old.rstrip() + f"\n\n## {parent}\n\n" + block + "\n"
+            new = old.rstrip() + f"\n\n{'#' * (level - 1)} {parent}\n\n" + block + "\n"
         else:
-            # the parent's part ends at the next level-2 heading (or a block holding one)
-            nxt = re.search(r"^(<!-- BEGIN [^>]+ -->\n)?## ", old[head.end() :], re.M)
+            # the parent's part ends at the next heading of its level or above (or a
+            # block opening with one)
+            up = len(head.group(1))
+            nxt = re.search(rf"^(<!-- BEGIN [^>]+ -->\n)?#{{1,{up}}} ", old[head.end() :], re.M)
             cut = head.end() + nxt.start() if nxt else len(old)
             new = old[:cut].rstrip() + "\n\n" + block + "\n" + ("\n" + old[cut:] if nxt else "")
     RESULTS.write_text(new)
 
 
-RELIABILITY = "## Reliability (issue 9)"
-BAD_INPUT = "### Bad input and fuzzing (issue 9)"
-
-
-def write_subsection(name: str, title: str, body: str) -> None:
-    """Print ``body`` and store it as block ``name`` under "### Bad input and fuzzing
-    (issue 9)" of "## Reliability (issue 9)" at the end of bench/RESULTS.md (both
-    headings made when absent); running again replaces only that block."""
-    text = f"{title}\n\n{machine_line()}\n\n{body.strip()}\n"
-    print(text)
-    old = RESULTS.read_text() if RESULTS.exists() else HEADER
-    block = f"<!-- BEGIN {name} -->\n{text}<!-- END {name} -->"
-    pattern = re.compile(
-        rf"<!-- BEGIN {re.escape(name)} -->.*?<!-- END {re.escape(name)} -->", re.S
-    )
-    if pattern.search(old):
-        new = pattern.sub(lambda _m: block, old)
-    else:
-        if RELIABILITY not in old:
-            old = old.rstrip() + f"\n\n{RELIABILITY}\n"
-        if BAD_INPUT not in old:
-            old = old.rstrip() + f"\n\n{BAD_INPUT}\n"
-        # at the end of the bad-input subsection: before the next heading of its level or above
-        start = old.index(BAD_INPUT) + len(BAD_INPUT)
-        nxt = re.search(r"^#{1,3} ", old[start:], re.M)
-        cut = start + nxt.start() if nxt else len(old)
-        new = old[:cut].rstrip() + "\n\n" + block + "\n" + ("\n" + old[cut:] if nxt else "")
-    RESULTS.write_text(new)
+#: the parent heading of the issue-9 sections
+RELIABILITY = "Reliability (issue 9)"

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import re
 import sys
 from pathlib import Path
 
@@ -129,23 +128,9 @@ def death_run(
 
 
 def _write_results(body: str) -> None:
-    from _results import RESULTS, machine_line
+    from _results import RELIABILITY, write_section
 
-    head = "## Reliability (issue 9)"
-    block = (
-        "<!-- BEGIN fence -->\n### Fence backup (issue 9)\n\n"
-        f"{machine_line()}\n\n{body.strip()}\n<!-- END fence -->"
-    )
-    text = RESULTS.read_text()
-    pat = re.compile(r"<!-- BEGIN fence -->.*?<!-- END fence -->", re.S)
-    if pat.search(text):
-        text = pat.sub(lambda _m: block, text)
-    elif head in text:
-        i = text.index(head) + len(head)
-        text = text[:i] + "\n\n" + block + text[i:]
-    else:
-        text = text.rstrip() + f"\n\n{head}\n\n{block}\n"
-    RESULTS.write_text(text)
+    write_section("fence", "Fence backup (issue 9)", body, level=3, parent=RELIABILITY)
 
 
 def main(argv=None) -> int:

@@ -221,7 +221,7 @@ def main(argv=None) -> int:
     if args.flood_to is not None:
         print(flood(args.flood_to, args.rate, args.duration), flush=True)
         return 0
-    from _results import markdown_table, write_subsection
+    from _results import markdown_table, write_section
 
     rows, runs = [], []
     for rate, mode in (
@@ -285,7 +285,13 @@ def main(argv=None) -> int:
     if args.no_write:
         print(body)
     else:
-        write_subsection("flood", "#### A flood on the companion's port (bench/flood.py)", body)
+        write_section(
+            "flood",
+            "A flood on the companion's port (bench/flood.py)",
+            body,
+            level=4,
+            parent="Bad input and fuzzing (issue 9)",
+        )
     return 0
 
 

@@ -85,7 +85,7 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-write", action="store_true", help="print only")
     args = p.parse_args(argv)
-    from _results import markdown_table, write_subsection
+    from _results import markdown_table, write_section
 
     rows, bad = [], []
     for target in T.TARGETS:
@@ -119,7 +119,13 @@ def main(argv=None) -> int:
     if args.no_write:
         print(body)
     else:
-        write_subsection("fuzz", "#### Fuzzing the parsers (bench/fuzz.py)", body)
+        write_section(
+            "fuzz",
+            "Fuzzing the parsers (bench/fuzz.py)",
+            body,
+            level=4,
+            parent="Bad input and fuzzing (issue 9)",
+        )
     return 1 if bad else 0
 
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import re
 import statistics
 import sys
 import time
@@ -30,11 +29,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.append(str(Path(__file__).parent))  # _results; after the repository (bench/sitl.py)
 sys.path.insert(0, str(ROOT))
 
-from _results import RESULTS, machine_line, markdown_table  # noqa: E402
+from _results import RELIABILITY, markdown_table, write_section  # noqa: E402
 
 LATENCIES_MS = (0, 50, 150, 300)
 LOSSES = (0.0, 0.1, 0.3)
-HEADING = "## Reliability (issue 9)"
 
 
 def run_one(task: tuple[str, int, float, float, bool]) -> dict:
@@ -122,10 +120,6 @@ def main(argv: list[str] | None = None) -> int:
         ]
     headers += ["download s (on)", "download s (off)"]
     parts = [
-        "### Lossy and slow links (issue 9)",
-        "",
-        machine_line(),
-        "",
         f"`python bench/links.py --scenarios {','.join(names)} --seeds {args.seeds}` "
         f"({len(tasks)} lockstep runs, {wall:.0f} s wall with {args.workers} workers). "
         "Latency is one-way, added to every packet in each direction; loss drops that "
@@ -150,26 +144,11 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append(row)
         parts += ["", f"`{name}`:", "", markdown_table(headers, rows)]
     body = "\n".join(parts) + "\n"
-    print(body)
-    if not args.no_write:
-        write_subsection("links", body)
-    return 0
-
-
-def write_subsection(name: str, body: str) -> None:
-    """Store ``body`` as block ``name`` under the "Reliability (issue 9)" heading (at the end)."""
-    old = RESULTS.read_text()
-    block = f"<!-- BEGIN {name} -->\n{body}<!-- END {name} -->"
-    pattern = re.compile(
-        rf"<!-- BEGIN {re.escape(name)} -->.*?<!-- END {re.escape(name)} -->", re.S
-    )
-    if pattern.search(old):
-        new = pattern.sub(lambda _m: block, old)
+    if args.no_write:
+        print(body)
     else:
-        if HEADING not in old:
-            old = old.rstrip() + "\n\n" + HEADING + "\n"
-        new = old.rstrip() + "\n\n" + block + "\n"
-    RESULTS.write_text(new)
+        write_section("links", "Lossy and slow links (issue 9)", body, level=3, parent=RELIABILITY)
+    return 0
 
 
 if __name__ == "__main__":

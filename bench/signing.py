@@ -19,7 +19,6 @@ the section ``signing`` of bench/RESULTS.md (under "## Reliability (issue 9)").
 
 from __future__ import annotations
 
-import re
 import statistics
 import sys
 import time
@@ -28,7 +27,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # before bench/ itself, whose sitl.py is not the package
 
-from bench._results import RESULTS, machine_line, markdown_table  # noqa: E402
+from bench._results import RELIABILITY, markdown_table, write_section  # noqa: E402
 from companion.link.client import AutopilotLink, LinkParams  # noqa: E402
 from companion.link.codec import Codec  # noqa: E402
 from companion.link.codec import mavlink as M  # noqa: E402
@@ -169,25 +168,6 @@ def attack_counts() -> dict:
     }
 
 
-def write_reliability_section(name: str, title: str, body: str) -> None:
-    """Store ``### title`` as section ``name`` under "## Reliability (issue 9)" at the end."""
-    text = f"### {title}\n\n{machine_line()}\n\n{body.strip()}\n"
-    print(text)
-    old = RESULTS.read_text()
-    block = f"<!-- BEGIN {name} -->\n{text}<!-- END {name} -->"
-    pattern = re.compile(
-        rf"<!-- BEGIN {re.escape(name)} -->.*?<!-- END {re.escape(name)} -->", re.S
-    )
-    if pattern.search(old):
-        new = pattern.sub(lambda _m: block, old)
-    else:
-        head = "## Reliability (issue 9)"
-        if head not in old:
-            old = old.rstrip() + f"\n\n{head}\n"
-        new = old.rstrip() + "\n\n" + block + "\n"
-    RESULTS.write_text(new)
-
-
 def main() -> None:
     rows = []
     for kind in _messages(M.MAVLink(None)):
@@ -242,7 +222,7 @@ replays into a restarted simulator (refused as a stream more than a minute old);
 `python -m sitl --speedup 1` and `companion run` (nothing accepted, the companion
 drives).
 """
-    write_reliability_section("signing", "Signing (issue 9)", body)
+    write_section("signing", "Signing (issue 9)", body, level=3, parent=RELIABILITY)
 
 
 if __name__ == "__main__":

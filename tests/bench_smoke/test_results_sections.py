@@ -40,3 +40,14 @@ def test_a_new_subsection_goes_before_the_next_top_level_section(monkeypatch, tm
     text = path.read_text()
     assert text.index("## Reliability") < text.index("### Failsafes") < text.index("## Later")
     assert text.rstrip().endswith("later text")
+
+
+def test_a_level_4_section_stays_inside_its_level_3_parent(monkeypatch, tmp_path):
+    path = _write(monkeypatch, tmp_path, "# R\n\n## Reliability\n\n### Bad input\n\nwhat\n")
+    results.write_section("links", "Links", "links body", level=3, parent="Reliability")
+    results.write_section("fuzz", "Fuzzing", "fuzz body", level=4, parent="Bad input")
+    text = path.read_text()
+    # the fuzz block ends the Bad input part, before the next level-3 section
+    assert text.index("### Bad input") < text.index("#### Fuzzing") < text.index("### Links")
+    # a parent heading is matched at its own level only, not as a deeper one
+    assert text.count("## Reliability") == 1 and text.count("### Bad input") == 1
