@@ -192,7 +192,7 @@ def main(argv=None) -> int:
         hits = sorted(r["name"] for r in got if r["collisions"] > 0)
         body += (
             f"\n\nHeld out: {len(got)} worlds generated with `--seed {args.heldout_seed}` "
-            "(the same classes, not shipped, never tuned on), hybrid:\n\n"
+            "(the same classes, not shipped), hybrid:\n\n"
             + markdown_table(headers, [_row("hybrid (held out)", got)])
             + f"\n\nCollided: {', '.join(hits) or 'none'}."
         )
@@ -206,8 +206,42 @@ def main(argv=None) -> int:
         f"grid, {reps} decisions over 64 seeded scenes per row):\n\n"
         + markdown_table(HEADERS, timing)
     )
+    body += "\n\n" + _orbit_fit_times(reps)
     write_section("avoid", "Moving obstacles: hybrid, static, none and ORCA (bench/avoid.py)", body)
     return 0
+
+
+def _orbit_fit_times(reps: int) -> str:
+    """Cost of the orbit test per moving track and step (companion.avoid.orbits), in-process."""
+    import time
+
+    import numpy as np
+
+    from companion.avoid.orbits import OrbitParams, fit_orbit
+
+    p = OrbitParams()
+    t = np.arange(int(p.window_s / 0.05)) * 0.05  # the window at the 20 Hz control rate
+    rng = np.random.default_rng(0)
+    a = 0.3 + 0.5 * t
+    cases = {
+        "orbiter (6 m circle, 0.5 rad/s)": np.column_stack([6 * np.cos(a), 6 * np.sin(a)]),
+        "straight mover (3 m/s, 3 cm noise)": np.column_stack([3 * t, 0.5 * t])
+        + rng.normal(0.0, 0.03, (len(t), 2)),
+    }
+    rows = []
+    for name, xy in cases.items():
+        times = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            fit = fit_orbit(t, xy, p)
+            times.append(time.perf_counter() - t0)
+        us = 1e6 * np.array(times)
+        rows.append([name, fit.status.value, float(np.median(us)), float(np.percentile(us, 99))])
+    return (
+        f"Orbit test per moving track and control step ({len(t)} centres, {reps} fits): "
+        "at 20 moving tracks, 20 x these per step on top of the decision.\n\n"
+        + markdown_table(["track", "verdict", "p50 us", "p99 us"], rows)
+    )
 
 
 if __name__ == "__main__":

@@ -191,6 +191,7 @@ class Companion:
                         static=self.static_backend,
                         params=config.avoid,
                         switching=config.avoid_switching,
+                        orbits=config.avoid_orbits,
                     ),
                 )
             backends.extend(moving_backends)

@@ -26,6 +26,7 @@ Absent tables take their defaults. Example::
     [supervisor]              # companion.supervisor.SupervisorParams
     [avoid]                   # companion.avoid.params.VOParams (velocity obstacles)
     [avoid_switching]         # companion.avoid.backend.VOBackendParams (when it drives)
+    [avoid_orbits]            # companion.avoid.orbits.OrbitParams (movers on a circle)
     [progress]                # companion.control.progress.ProgressParams
     [fence]                   # companion.mission.fence.FenceParams (the corridor fence upload)
     upload = true
@@ -43,6 +44,7 @@ import dataclasses
 from pathlib import Path
 
 from companion.avoid.backend import VOBackendParams
+from companion.avoid.orbits import OrbitParams
 from companion.avoid.params import VOParams
 from companion.control.progress import ProgressParams
 from companion.control.pure_pursuit import PurePursuitParams
@@ -119,6 +121,7 @@ class Config:
     supervisor: SupervisorParams = dataclasses.field(default_factory=SupervisorParams)
     avoid: VOParams = dataclasses.field(default_factory=VOParams)
     avoid_switching: VOBackendParams = dataclasses.field(default_factory=VOBackendParams)
+    avoid_orbits: OrbitParams = dataclasses.field(default_factory=OrbitParams)
     link: LinkParams = dataclasses.field(default_factory=LinkParams)
     loop: LoopParams = dataclasses.field(default_factory=LoopParams)
     fence: FenceParams = dataclasses.field(default_factory=FenceParams)

@@ -20,11 +20,15 @@ BEGIN, END = "<!-- BEGIN PARAMETERS -->", "<!-- END PARAMETERS -->"
 
 
 def _tables() -> list[tuple[str, str, type]]:
+    from companion.avoid.backend import VOBackendParams
+    from companion.avoid.orbits import OrbitParams
+    from companion.avoid.params import VOParams
     from companion.config import LoopParams, MissionDefaults
     from companion.control.progress import ProgressParams
     from companion.control.pure_pursuit import PurePursuitParams
     from companion.estimate.obstacles import ObstacleMapParams
     from companion.estimate.pose import PoseFilterParams
+    from companion.estimate.seen import SeenSpaceParams
     from companion.link.client import LinkParams
     from companion.mission.fence import FenceParams
     from companion.mission.scenario import (
@@ -48,7 +52,11 @@ def _tables() -> list[tuple[str, str, type]]:
         ("Companion config (`--config FILE`)", "[progress]", ProgressParams),
         ("Companion config (`--config FILE`)", "[estimator]", PoseFilterParams),
         ("Companion config (`--config FILE`)", "[obstacles]", ObstacleMapParams),
+        ("Companion config (`--config FILE`)", "[seen]", SeenSpaceParams),
         ("Companion config (`--config FILE`)", "[supervisor]", SupervisorParams),
+        ("Companion config (`--config FILE`)", "[avoid]", VOParams),
+        ("Companion config (`--config FILE`)", "[avoid_switching]", VOBackendParams),
+        ("Companion config (`--config FILE`)", "[avoid_orbits]", OrbitParams),
         ("Companion config (`--config FILE`)", "[link]", LinkParams),
         ("Companion config (`--config FILE`)", "[loop]", LoopParams),
         ("Companion config (`--config FILE`)", "[fence]", FenceParams),

@@ -19,7 +19,8 @@ last waypoint. Both switches are logged with their reason
 (:attr:`VOBackend.switches`).
 
 What the manoeuvre is given: the moving tracks (their uncertainty grows the
-cones), the static tracks as circles, the corridor's edges near the vehicle (the
+cones; a track whose recent centres lie on a circle, an orbiter, is given its
+chord velocity to where it will be when it can be met, :mod:`companion.avoid.orbits`), the static tracks as circles, the corridor's edges near the vehicle (the
 corridor the static planner shrank for the body, with that offset), the attractor
 (the midpoint of the current cell's leaving barricade; the goal in the last cell)
 and the desired velocity (the static plan's: pure pursuit's speed towards its
@@ -38,6 +39,7 @@ import math
 import numpy as np
 
 from companion.avoid.manoeuvre import VODecision, VOStatus, choose_velocity
+from companion.avoid.orbits import OrbitParams, chord_velocity, fit_orbit
 from companion.avoid.params import VOParams
 from companion.avoid.types import MovingTracks, StaticScene, VehicleModel
 from companion.plan.types import Pose
@@ -141,11 +143,21 @@ class VOBackend:
         the corridor and the cells; it is asked to replan at each hand-back).
     params : VOParams
     switching : VOBackendParams
+    orbits : OrbitParams, optional
+        When a track orbits (default :class:`OrbitParams`).
     """
 
     name = "vo"
 
-    def __init__(self, *, vehicle, static, params: VOParams, switching: VOBackendParams):
+    def __init__(
+        self,
+        *,
+        vehicle,
+        static,
+        params: VOParams,
+        switching: VOBackendParams,
+        orbits: OrbitParams | None = None,
+    ):
         self.vehicle = vehicle
         self.model = VehicleModel.from_spec(vehicle)
         self.static = static
@@ -158,6 +170,10 @@ class VOBackend:
         # the static planner leaves this backend's tracks to it
         static.ignore_track = self._is_mine
         self._calm_since_s: float | None = None
+        self.orbits = orbits if orbits is not None else OrbitParams()
+        self._centres: dict[int, list[tuple[float, float, float]]] = {}  # id -> (t, x, y)
+        self._centres_t_s: float | None = None
+        self._orbit_cache: tuple[float, MovingTracks, MovingTracks] | None = None
         self._edges_key = None
         self._edges = np.zeros((0, 2, 2))
 
@@ -172,7 +188,56 @@ class VOBackend:
         return o.is_moving and o.speed_m_s >= self.switching.min_speed_m_s
 
     def _moving(self, view) -> MovingTracks:
-        return MovingTracks.from_tracked([o for o in view.obstacles if self._is_mine(o)])
+        tracks = MovingTracks.from_tracked([o for o in view.obstacles if self._is_mine(o)])
+        if not self.orbits.enabled:
+            return tracks
+        return self._along_orbits(view, tracks)
+
+    def _along_orbits(self, view, tracks: MovingTracks) -> MovingTracks:
+        """The tracks, an orbiter's velocity replaced by its chord velocity.
+
+        Each step the tracks' centres are kept for ``orbits.window_s``; a track
+        whose centres :func:`~companion.avoid.orbits.fit_orbit` finds on a circle is
+        given the constant velocity to the point of the circle it reaches when it
+        can be met: after its distance over the closing speed (the vehicle's speed
+        plus its own, at least 1 m/s), within 0.5 s and the manoeuvre's horizon.
+        """
+        t = view.t_s
+        cached = self._orbit_cache
+        if cached is not None and cached[0] == t and np.array_equal(cached[1].ids, tracks.ids):
+            return cached[2]  # asked again in the same step (wants_control, then step)
+        hist = self._centres
+        if t != self._centres_t_s:
+            self._centres_t_s = t
+            for k, tid in enumerate(tracks.ids.tolist()):
+                hist.setdefault(tid, []).append((t, *tracks.centers_m[k]))
+            for tid in list(hist):
+                rows = [r for r in hist[tid] if t - r[0] <= self.orbits.window_s]
+                if rows:
+                    hist[tid] = rows
+                else:
+                    del hist[tid]
+        out = tracks
+        if tracks.n:
+            est = view.estimate
+            vel = np.array(tracks.velocities_m_s, float)
+            changed = False
+            for k, tid in enumerate(tracks.ids.tolist()):
+                rows = np.array(hist.get(tid, ()), float).reshape(-1, 3)
+                fit = fit_orbit(rows[:, 0], rows[:, 1:], self.orbits)
+                if not fit.ok:
+                    continue
+                closing = float(np.hypot(*vel[k])) + max(est.speed_m_s, 0.0)
+                d = float(np.hypot(*(tracks.centers_m[k] - np.array([est.x_m, est.y_m]))))
+                tau = min(max(d / max(closing, 1.0), 0.5), self.params.horizon_s)
+                vel[k] = chord_velocity(
+                    tracks.centers_m[k], fit.center_m, fit.angular_speed_rad_s, tau
+                )
+                changed = True
+            if changed:
+                out = dataclasses.replace(tracks, velocities_m_s=vel)
+        self._orbit_cache = (t, tracks, out)
+        return out
 
     def _threat(self, view, tracks: MovingTracks, factor: float = 1.0) -> bool:
         if tracks.n == 0:

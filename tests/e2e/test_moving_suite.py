@@ -30,12 +30,13 @@ from _e2e_helpers import SCENARIOS  # noqa: E402
 
 WORLDS = sorted(p.stem for p in (SCENARIOS / "moving").glob("*.toml"))
 
-# Collided under hybrid when measured (bench/RESULTS.md, section avoid): a pinch
-# point with a slow mover in it, the Fig. 19 crowd and its orbiter. Not excused:
-# listed so that the rest of the suite guards against regressions.
+# Collided under hybrid when measured (bench/RESULTS.md, section avoid): two pinch
+# points with a mover in the gap, and one Fig. 19 crowd. Not excused: listed so that
+# the rest of the suite guards against regressions (moving-fig19-005, an orbiter the
+# constant-velocity cones did not foresee, left this list with the orbit prediction of
+# companion.avoid.orbits, and now guards it).
 KNOWN_COLLIDING = {
     "moving-fig19-002",
-    "moving-fig19-005",
     "moving-pinch-003",
     "moving-pinch-004",
 }
