@@ -75,8 +75,11 @@ def _from_row(row: dict) -> dict:
     }
 
 
-def run_companion(paths: list[Path], modes: list[str], jobs: int) -> list[dict]:
-    """The companion's runs through ``companion sweep``'s engine (local processes)."""
+def run_companion(
+    paths: list[Path], modes: list[str], jobs: int, sets: list[tuple[str, list]] = ()
+) -> list[dict]:
+    """The companion's runs through ``companion sweep``'s engine (local processes);
+    ``sets``: ``--set`` style overrides, e.g. ``[("avoid_orbits.enabled", [False])]``."""
     from companion.mission.scenario import load_scenario
     from companion.runs import sweep
 
@@ -84,7 +87,7 @@ def run_companion(paths: list[Path], modes: list[str], jobs: int) -> list[dict]:
         [(str(p), load_scenario(p)) for p in paths],
         seeds=None,  # each world's own seed
         modes=modes,
-        combos=sweep.override_configs([]),  # Config() defaults
+        combos=sweep.override_configs(list(sets)),  # Config() defaults, or overridden
     )
     rows = sweep.run_tasks(tasks, workers=jobs)
     failed = [f"{r['scenario']} {r['mode']}: {r['error']}" for r in rows if r["error"]]
@@ -141,10 +144,9 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="fewer decision-time repetitions")
     ap.add_argument(
-        "--heldout-seed",
-        type=int,
-        default=7,
-        help="also run hybrid on worlds generated with this seed (not shipped); -1: skip",
+        "--heldout-seeds",
+        default="7,11",
+        help="also run hybrid on worlds generated with these seeds (not shipped); '': skip",
     )
     ap.add_argument("--heldout-count", type=int, default=40)
     args = ap.parse_args(argv)
@@ -180,22 +182,37 @@ def main(argv=None) -> int:
         f"{len(jobs)} runs in {wall:.0f} s wall on {args.jobs} processes. "
         f"Collided under hybrid: {', '.join(hybrid_hits) or 'none'}." + note
     )
-    if args.heldout_seed >= 0:
+    off = [("avoid_orbits.enabled", [False])]  # the ablation: orbit prediction off
+    ablation = [
+        ("shipped", _row("hybrid, orbits off", run_companion(SETS, ["hybrid"], args.jobs, off)))
+    ]
+    for seed in [int(x) for x in args.heldout_seeds.split(",") if x.strip()]:
         import tempfile
 
         from companion.worlds.generate import generate
 
         with tempfile.TemporaryDirectory() as tmp:
-            generate(Path(tmp), args.heldout_count, args.heldout_seed)
+            generate(Path(tmp), args.heldout_count, seed)
             held = sorted(Path(tmp).glob("*.toml"))
             got = run_companion(held, ["hybrid"], args.jobs)
+            ablation.append(
+                (
+                    f"seed {seed}",
+                    _row("hybrid, orbits off", run_companion(held, ["hybrid"], args.jobs, off)),
+                )
+            )
         hits = sorted(r["name"] for r in got if r["collisions"] > 0)
         body += (
-            f"\n\nHeld out: {len(got)} worlds generated with `--seed {args.heldout_seed}` "
+            f"\n\nHeld out: {len(got)} worlds generated with `--seed {seed}` "
             "(the same classes, not shipped), hybrid:\n\n"
             + markdown_table(headers, [_row("hybrid (held out)", got)])
             + f"\n\nCollided: {', '.join(hits) or 'none'}."
         )
+    body += (
+        "\n\nAblation: hybrid with the orbit prediction off (`--set avoid_orbits.enabled=false`), "
+        "the same worlds:\n\n"
+        + markdown_table(["set"] + headers, [[name, *row] for name, row in ablation])
+    )
     from bench.avoid_decision import HEADERS, measure
     from bench.avoid_decision import _row as decision_row
 
