@@ -9,7 +9,7 @@ STAMP  := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[test]'
+	$(BIN)/pip install -q -e '.[test,cluster,bench]'
 	# MAVProxy is the ground station the tests drive; its GUI dependencies are not needed.
 	$(BIN)/pip install -q --no-deps MAVProxy==1.8.75
 	touch $(STAMP)

@@ -31,7 +31,6 @@ say so, without it).
 from __future__ import annotations
 
 import argparse
-import math
 import statistics
 import sys
 import time
@@ -44,21 +43,11 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != REPO / "bench"
 sys.path.insert(0, str(REPO))
 
 from bench._results import markdown_table, write_section  # noqa: E402
+from companion.runs.sweep import wilson_interval  # noqa: E402
 
 SETS = [*sorted((REPO / "configs" / "scenarios" / "moving").glob("*.toml"))]
 SETS.append(REPO / "configs" / "scenarios" / "paper-fig20.toml")
 MODES = ("hybrid", "static", "none", "orca-sensor", "orca-exact")
-
-
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval of a proportion k / n (95 % for z = 1.96)."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = k / n
-    den = 1.0 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, mid - half), min(1.0, mid + half))
 
 
 def _from_row(row: dict) -> dict:
@@ -125,7 +114,7 @@ def _row(mode: str, rows: list[dict]) -> list[object]:
     n = len(rows)
     hit = sum(r["collisions"] > 0 for r in rows)
     goal = sum(r["reached_goal"] for r in rows)
-    lo, hi = wilson(hit, n)
+    lo, hi = wilson_interval(hit, n)
     times = [r["goal_time_s"] for r in rows if r["goal_time_s"] is not None]
     clear = [r["min_clearance_m"] for r in rows if r["min_clearance_m"] is not None]
     return [

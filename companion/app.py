@@ -200,6 +200,9 @@ class Companion:
         self.frame: LocalFrame | None = None
         self.route: MissionRoute | None = None
         self.last_decision: Decision | None = None
+        #: the world view the last step decided on (its pose: predicted over the link delay)
+        self.last_view: WorldView | None = None
+        self._delay_s = 0.0  # the link delay compensated in this step, s (_link_delay_s)
         self._used_fix = None
         self._used_attitude = None
         self._cmd = (0.0, 0.0)
@@ -258,6 +261,7 @@ class Companion:
         for hook in self.hooks:
             self._run_hook(hook.before_step, now_s)
         ok, events = self._guarded("link", now_s, self.link.update, now_s)
+        self._delay_s = self._link_delay_s()  # one value for the whole step
         for event in events if ok else ():
             stage = "obstacle_map" if isinstance(event, ScanReceived) else "events"
             self._guarded(stage, now_s, self._on_event, now_s, event)
@@ -269,7 +273,7 @@ class Companion:
         if self.link_failsafe is not None:
             self._guarded("link failsafe", now_s, self._link_resume, now_s)
         est = self.filter.estimate
-        delay = self._link_delay_s()
+        delay = self._delay_s
         if delay > 0.0 and est.initialized:
             # steer by the pose when this step's setpoint reaches the autopilot
             ok, ahead = self._guarded("pose_filter", now_s, self.filter.predicted, now_s + delay)
@@ -284,6 +288,7 @@ class Companion:
             obstacles=self._last_obstacles,
             seen=None if self.avoidance is AvoidanceMode.NONE else self.seen,
         )
+        self.last_view = view  # what this step decided on (flight records, plots)
         decision = None
         if not self._step_faults:
             ok, decision = self._guarded("supervisor", now_s, self.supervisor.step, view)
@@ -323,7 +328,7 @@ class Companion:
             self._cmd = (decision.speed_m_s, decision.yaw_rate_rad_s)
             self._sent_s = now_s
             # in force at the vehicle once it gets there (now on a fast link)
-            self.filter.schedule_commands(now_s + self._link_delay_s(), *self._cmd)
+            self.filter.schedule_commands(now_s + self._delay_s, *self._cmd)
         elif fs is not None and fs.driving:
             # the link is lost while driving: the autopilot holds the last setpoint for its
             # timeout, then stops; predict that (not the last speed for ever)
@@ -404,7 +409,7 @@ class Companion:
                     # (gating a fix against that guess would delay the resume by relocate_after
                     # fixes)
                     # (what arrived before the return is not fused again)
-                    self.filter = PoseFilter(self.config.pose_filter, t0_s=now_s)
+                    self.filter = PoseFilter(self.config.pose_filter, t0_s=now_s - self._delay_s)
                 log.info(
                     "t=%.2f autopilot link back after %.1f s: resuming once armed in GUIDED, "
                     "with a fresh position and the current mission",
@@ -504,7 +509,7 @@ class Companion:
         waypoints, widths = local_from_geo_route(frame, geo)
         if self.frame is not None and self.frame != frame:
             # home moved: the pose filter's frame is another one; start it afresh
-            self.filter = PoseFilter(self.config.pose_filter, t0_s=now_s)
+            self.filter = PoseFilter(self.config.pose_filter, t0_s=now_s - self._delay_s)
             self.obstacle_map = ObstacleMap(self.config.obstacles)
             self.seen = SeenSpace(self.config.seen)
             self._used_fix = self._used_attitude = None
@@ -605,7 +610,7 @@ class Companion:
 
     def _fuse(self, now_s: float) -> None:
         f = self.filter
-        delay = self._link_delay_s()  # telemetry left the autopilot this long ago
+        delay = self._delay_s  # telemetry left the autopilot this long ago
         f.predict(now_s - delay)
         link = self.link
         fix = link.position

@@ -281,11 +281,11 @@ def _run(sim, app, scenario, config, avoidance, physics_dt_s, time_limit_s, sett
 
 def _vo_snapshot(app: Companion, sim: Simulator, scenario: Scenario, config, t: float, req: float):
     """The velocity-obstacle picture at this control step (``--vo-at``)."""
-    from companion.avoid import VODecision, VOParams
+    from companion.avoid import VODecision
     from companion.avoid.snapshot import take_snapshot
     from companion.avoid.types import VehicleModel
 
-    truth, est = sim.truth, app.estimate
+    truth, est = sim.truth, app.last_view.estimate  # the pose the step decided on
     active = app.supervisor.active or ""
     backend = next((b for b in app.supervisor.backends if b.name == active), None)
     decision = getattr(backend, "last_vo_decision", None)
@@ -293,7 +293,6 @@ def _vo_snapshot(app: Companion, sim: Simulator, scenario: Scenario, config, t: 
     prog = tracker.last_progress if tracker is not None else None
     route = app.route
     goal = route.waypoints_m[-1] if route is not None else scenario.mission.waypoints_m[-1]
-    params = getattr(config, "avoid", None)
     obs = scenario.obstacles
     return take_snapshot(
         t_s=t,
@@ -302,7 +301,7 @@ def _vo_snapshot(app: Companion, sim: Simulator, scenario: Scenario, config, t: 
         estimate=Pose(est.x_m, est.y_m, est.heading_rad, est.speed_m_s)
         if est.initialized
         else None,
-        tracked=app.obstacle_map.obstacles(t),
+        tracked=app.last_view.obstacles,
         obstacles_xy_m=[o.position_at(t) for o in obs],
         obstacles_velocity_m_s=[o.velocity_at(t) for o in obs],
         obstacles_radius_m=[o.radius_m for o in obs],
@@ -310,9 +309,10 @@ def _vo_snapshot(app: Companion, sim: Simulator, scenario: Scenario, config, t: 
         vehicle=VehicleModel.from_spec(scenario.vehicle),
         attractor_m=goal,
         desired_speed_m_s=prog.speed_m_s if prog is not None else scenario.vehicle.max_speed_m_s,
-        params=params if isinstance(params, VOParams) else None,
+        params=config.avoid,
         decision=decision if isinstance(decision, VODecision) else None,
         backend=active,
+        inputs=getattr(backend, "last_inputs", None),
     )
 
 

@@ -310,7 +310,6 @@ class StaticPlannerBackend:
         self._free_memo: tuple = (None, math.inf)  # (step key, free distance)
         self._refits_counted: set[tuple[int, int]] = set()
         self.counters = dict.fromkeys(COUNTERS, 0)
-        self.brake_errors = 0  # braking steps whose path or arcs raised (see brake)
 
     @property
     def replans(self) -> int:
@@ -328,6 +327,7 @@ class StaticPlannerBackend:
         self._failed_obstacles = None
         self._stopping = False
         self._next_try_s = -math.inf
+        self._replan_request = None  # asked for on the route before
 
     def wants_control(self, view: WorldView) -> bool:
         return True
@@ -739,7 +739,7 @@ class StaticPlannerBackend:
         try:
             yaw = self._braking_yaw_rate(view, v_now)
         except Exception:  # noqa: BLE001 - the brake must not fail: brake straight
-            self.brake_errors += 1
+            self.counters["brake_errors"] += 1
             yaw = 0.0
         return Decision(
             t_s=t,
@@ -767,7 +767,7 @@ class StaticPlannerBackend:
             try:
                 path_cmd = self.tracker.step(est.x_m, est.y_m, est.heading_rad, est.speed_m_s)
             except Exception:  # noqa: BLE001 - a failed tracker: brake on the arcs alone
-                self.brake_errors += 1
+                self.counters["brake_errors"] += 1
         if path_cmd is not None:
             traj = self.result.trajectory
             d_stop = stopping_distance_m(v_now, at, lag)
@@ -868,6 +868,7 @@ class StaticPlannerBackend:
             self._planned_obstacles = circles
             self._planned_track_ids = frozenset(self._seen_track_ids)
             self._failure = None
+            self._replan_request = None  # a plan from the current state answers it
             self._failed_obstacles = None
             self._stopping = False
             return True
@@ -942,6 +943,7 @@ COUNTERS = (
     "kept_path_steps",  # steps driven on a path kept after a failed replan
     "undrivable_plans",  # new paths refused: not drivable from the speed now, current clear
     "horizon_capped_steps",  # steps whose speed was capped by the free distance ahead
+    "brake_errors",  # braking steps whose path or arcs raised (see brake)
 )
 
 

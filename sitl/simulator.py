@@ -143,6 +143,11 @@ def _int(v: float, default: int = -1) -> int:
     return int(v)
 
 
+def _in_windows(windows, t_s: float) -> bool:
+    """Is ``t_s`` inside one of the ``(start, duration)`` windows (start included)?"""
+    return any(t0 <= t_s < t0 + d for t0, d in windows)
+
+
 def _sub_seed(seed: int, label: str) -> int:
     return (seed * 1_000_003 + zlib.crc32(label.encode())) & 0xFFFFFFFF
 
@@ -1277,7 +1282,7 @@ class Simulator:
 
     def gps_out(self, t_s: float) -> bool:
         """Is ``t_s`` inside one of the options' GPS dropouts (``gps_dropouts_s``)?"""
-        return any(t0 <= t_s < t0 + d for t0, d in self.options.gps_dropouts_s)
+        return _in_windows(self.options.gps_dropouts_s, t_s)
 
     def _mute(self, t_s: float) -> None:
         """Silence the outage endpoints (``link_outage_endpoints``) while ``t_s`` is in one."""
@@ -1290,11 +1295,11 @@ class Simulator:
 
     def link_out(self, t_s: float) -> bool:
         """Is ``t_s`` inside one of the options' link outages (``link_outages_s``)?"""
-        return any(t0 <= t_s < t0 + d for t0, d in self.options.link_outages_s)
+        return _in_windows(self.options.link_outages_s, t_s)
 
     def _publish(self, t_s: float, centres) -> None:
         self._built = {}
-        gps_out = bool(self.options.gps_dropouts_s) and self.gps_out(t_s)
+        gps_out = self.gps_out(t_s)
         if gps_out:
             # a receiver without a fix: no new fix, and no position message goes out
             self._built = dict.fromkeys(_GPS_MESSAGES)

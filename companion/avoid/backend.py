@@ -38,7 +38,12 @@ import math
 
 import numpy as np
 
-from companion.avoid.manoeuvre import VODecision, VOStatus, choose_velocity
+from companion.avoid.manoeuvre import (
+    VODecision,
+    VOStatus,
+    _distance_to_segments,
+    choose_velocity,
+)
 from companion.avoid.orbits import OrbitParams, chord_velocity, fit_orbit
 from companion.avoid.params import VOParams
 from companion.avoid.types import MovingTracks, StaticScene, VehicleModel
@@ -166,6 +171,7 @@ class VOBackend:
         self.route = None
         self.active = False
         self.last_vo_decision: VODecision | None = None
+        self.last_inputs: tuple[MovingTracks, np.ndarray] | None = None
         self.switches: list[Switch] = []
         # the static planner leaves this backend's tracks to it
         static.ignore_track = self._is_mine
@@ -335,6 +341,7 @@ class VOBackend:
             params=self.params,
         )
         self.last_vo_decision = d
+        self.last_inputs = (tracks, circles)  # what it decided with (the --vo-at plots)
         w_max = self.vehicle.max_yaw_rate_rad_s
         yaw = float(np.clip(d.yaw_rate_rad_s, -w_max, w_max))
         braking = d.status in (VOStatus.BRAKING, VOStatus.ESCAPING)
@@ -384,16 +391,7 @@ class VOBackend:
         e = self._edges
         if e.shape[0] == 0:
             return e
-        p = np.array([x_m, y_m])
-        a, b = e[:, 0, :], e[:, 1, :]
-        ab = b - a
-        t = np.clip(
-            np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12),
-            0,
-            1,
-        )
-        q = a + t[:, None] * ab
-        near = np.hypot(q[:, 0] - x_m, q[:, 1] - y_m) <= self.switching.edge_range_m
+        near = _distance_to_segments(np.array([x_m, y_m]), e) <= self.switching.edge_range_m
         return e[near]
 
     def _targets(self, view) -> tuple[np.ndarray, np.ndarray]:

@@ -227,6 +227,7 @@ def take_snapshot(
     params: VOParams | None = None,
     decision: VODecision | None = None,
     backend: str = "",
+    inputs: tuple[MovingTracks, np.ndarray] | None = None,
 ) -> VOSnapshot:
     """Build a :class:`VOSnapshot`; decide with :func:`choose_velocity` unless given a decision.
 
@@ -256,14 +257,21 @@ def take_snapshot(
         The decision a backend made at this step (kept as it is: ``source`` BACKEND).
     backend : str
         The backend that drove at this step.
+    inputs : (MovingTracks, (S, 3) array), optional
+        The moving tracks and static circles the backend decided ``decision`` with
+        (its speed threshold, orbiters' chord velocities, circles grown by the lag);
+        default: built from ``tracked``.
     """
     p = params if params is not None else VOParams()
     est = estimate if estimate is not None else truth
-    tracks = list(tracked)
-    moving = MovingTracks.from_tracked([tr for tr in tracks if tr.is_moving])
-    circles = np.array(
-        [(*tr.center_m, tr.radius_m) for tr in tracks if not tr.is_moving], float
-    ).reshape(-1, 3)
+    if decision is not None and inputs is not None:
+        moving, circles = inputs[0], np.asarray(inputs[1], float).reshape(-1, 3)
+    else:
+        tracks = list(tracked)
+        moving = MovingTracks.from_tracked([tr for tr in tracks if tr.is_moving])
+        circles = np.array(
+            [(*tr.center_m, tr.radius_m) for tr in tracks if not tr.is_moving], float
+        ).reshape(-1, 3)
     heading = est.heading_rad
     v_des = float(desired_speed_m_s) * np.array([math.cos(heading), math.sin(heading)])
     goal = np.asarray(attractor_m, float).reshape(2)

@@ -180,16 +180,3 @@ class StaticScene:
         """(E,) direction of each edge, ENU rad."""
         d = self.edges_m[:, 1, :] - self.edges_m[:, 0, :]
         return np.arctan2(d[:, 1], d[:, 0])
-
-    @classmethod
-    def from_polygon(cls, ring_m, edge_offset_m: float = 0.0, circles_m=None) -> StaticScene:
-        """Every edge of a closed ring (K, 2) of corridor vertices (last may repeat the first)."""
-        p = np.asarray(ring_m, float).reshape(-1, 2)
-        if p.shape[0] > 1 and np.allclose(p[0], p[-1]):
-            p = p[:-1]
-        edges = np.stack([p, np.roll(p, -1, axis=0)], axis=1)
-        return cls(
-            circles_m=np.zeros((0, 3)) if circles_m is None else circles_m,
-            edges_m=edges,
-            edge_offset_m=edge_offset_m,
-        )

@@ -37,6 +37,7 @@ from matplotlib.patches import FancyArrowPatch, Rectangle, Wedge  # noqa: E402
 from matplotlib.patches import Polygon as PolygonPatch  # noqa: E402
 
 from companion.cli.plot import _corridor, _fill, _outline  # noqa: E402
+from sitl.world import body_outline  # noqa: E402
 
 __all__ = ["plot_run", "accelerations"]
 
@@ -216,14 +217,6 @@ _ROW_IN = 5.0  # figure height of one velocity-obstacle row, inches
 _BOX = dict(boxstyle="round,pad=0.2", fc="white", ec="none", alpha=0.8)
 
 
-def _body(x, y, heading, length, width) -> np.ndarray:
-    """(4, 2) corners of the vehicle's body rectangle, m."""
-    c, s = math.cos(heading), math.sin(heading)
-    fx = np.array([1, 1, -1, -1]) * 0.5 * length
-    fy = np.array([1, -1, -1, 1]) * 0.5 * width
-    return np.column_stack([x + c * fx - s * fy, y + s * fx + c * fy])
-
-
 def _mark_collisions(ax, sc, events) -> None:
     """A red X at the vehicle, its body and the obstacle's circle, and a label, per event."""
     veh = sc.vehicle
@@ -234,7 +227,7 @@ def _mark_collisions(ax, sc, events) -> None:
         ax.add_patch(CirclePatch((ox, oy), r, fc=(1, 0, 0, 0.25), ec="red", lw=1.2, zorder=10))
         h = ev.get("heading_rad")
         if h is not None:
-            corners = _body(ev["x_m"], ev["y_m"], h, veh.length_m, veh.width_m)
+            corners = body_outline(ev["x_m"], ev["y_m"], h, veh.length_m, veh.width_m)
             ax.add_patch(
                 PolygonPatch(corners, closed=True, fill=False, ec="red", lw=1.0, zorder=10)
             )
@@ -538,7 +531,7 @@ def _plot_vo_map(ax, snap, sc, trace) -> None:
     veh = sc.vehicle
     ax.add_patch(
         PolygonPatch(
-            _body(tr.x_m, tr.y_m, tr.heading_rad, veh.length_m, veh.width_m),
+            body_outline(tr.x_m, tr.y_m, tr.heading_rad, veh.length_m, veh.width_m),
             closed=True,
             fc="crimson",
             ec="k",

@@ -451,10 +451,13 @@ class AutopilotLink:
         #: ``truncated``, ``garbage``, ``unknown_id`` (the codec's counts),
         #: ``other_system`` (messages from another system id than the autopilot's),
         #: ``foreign_datagrams`` (UDP from another address than the autopilot's),
-        #: ``mission_out_of_sequence``, ``mission_duplicates``, ``scans_dropped``
+        #: ``mission_out_of_sequence``, ``mission_duplicates``, ``scans_dropped``,
+        #: ``rejected_signing`` (unsigned, wrongly signed or replayed, with a key),
+        #: ``non_finite`` (telemetry with NaN or infinite values, dropped)
         self.counters = collections.Counter()
-        if hasattr(transport, "max_datagrams_per_read"):
-            transport.max_datagrams_per_read = params.max_datagrams_per_update
+        inner = getattr(transport, "inner", transport)  # through a recording wrapper
+        if hasattr(inner, "max_datagrams_per_read"):
+            inner.max_datagrams_per_read = params.max_datagrams_per_update
         self._autopilot_heartbeats = 0
         # protocol state
         self._events: list[Event] = []
@@ -560,6 +563,7 @@ class AutopilotLink:
         c, codec = self.counters, self.codec
         c["bad_crc"], c["truncated"] = codec.bad_crc, codec.truncated
         c["garbage"], c["unknown_id"] = codec.garbage, codec.unknown_frames
+        c["rejected_signing"] = codec.rejected_frames
         if hasattr(t, "foreign_datagrams"):
             c["foreign_datagrams"] = t.foreign_datagrams
         self._timers(now_s)
@@ -589,6 +593,7 @@ class AutopilotLink:
                 self._lost = True
                 self._streams_requested = False
                 self._events.append(AutopilotLost(now_s, silent))
+                self._round_trips.clear()  # measured again once it is back
                 unpin = getattr(self.transport, "unpin", None)
                 if unpin is not None:
                     unpin()  # the autopilot may speak from another address now
@@ -618,7 +623,7 @@ class AutopilotLink:
                 started_s=now_s if started is None else started,
                 reported_id=self.reported_mission_id or 0,
             )
-        if self._download is not None:
+        if self._download is not None and self.connected:
             self._mission_timer(now_s, self._download)
         self._upload_timer(now_s)
 
@@ -719,6 +724,9 @@ class AutopilotLink:
         )
 
     def _on_attitude(self, now_s: float, msg: Any) -> None:
+        if not (math.isfinite(msg.yaw) and math.isfinite(msg.yawspeed)):
+            self.counters["non_finite"] += 1  # dropped: one bad sample must not stop the rover
+            return
         self.attitude = AttitudeSample(
             self.autopilot_time(now_s, int(msg.time_boot_ms)),
             float(msg.yaw),
@@ -943,10 +951,6 @@ class AutopilotLink:
             self._download_wanted = True  # changed during the download: fetch the new one
 
     # ------------------------------------------------------------------ upload, parameters
-    @property
-    def uploading(self) -> bool:
-        return self._upload is not None or self._upload_wanted is not None
-
     def upload_mission(self, items: list[MissionItem], mission_type: int) -> None:
         """Upload ``items`` as ``mission_type`` (started once connected; a newer call
         replaces an upload in progress). Reported as :class:`MissionUploaded`."""
@@ -967,7 +971,7 @@ class AutopilotLink:
             self._upload_wanted = None
             self._upload = MissionUpload(
                 self._send, self.codec.mav, target, items, mtype,
-                timeout_s=p.mission_timeout_s, retries=p.mission_retries,
+                timeout_s=self._mission_reply_timeout_s(), retries=p.mission_retries,
             )  # fmt: skip
         up = self._upload
         if up is not None:

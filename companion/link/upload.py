@@ -160,10 +160,6 @@ class ParamSetter:
         self.queue: list[ParamRequest] = []
         self.results: list[tuple[str, float, bool, str, float | None]] = []
 
-    @property
-    def busy(self) -> bool:
-        return bool(self.queue)
-
     def add(self, req: ParamRequest) -> None:
         self.queue.append(req)
 

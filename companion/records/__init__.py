@@ -54,10 +54,6 @@ class Records:
         self.decision_log = None
         self._writer = TlogWriter(self.tlog_path) if self.tlog_path else None
 
-    @property
-    def active(self) -> bool:
-        return self.tlog_path is not None or self.decisions_path is not None
-
     def wrap(self, transport: Transport) -> Transport:
         """The transport to give the companion (recording when a tlog is asked for)."""
         if self._writer is None:

@@ -122,7 +122,8 @@ class DecisionLog:
         pass
 
     def after_step(self, app, now_s: float, decision) -> None:
-        est = app.estimate
+        view = app.last_view  # the pose and obstacles the step decided on
+        est = view.estimate
         obstacles = [
             {
                 "id": int(o.track_id),
@@ -134,7 +135,7 @@ class DecisionLog:
                 "moving": bool(o.is_moving),
                 "center_sigma_m": _num(o.center_sigma_m),
             }
-            for o in app._last_obstacles
+            for o in view.obstacles
         ]
         self._write(
             {

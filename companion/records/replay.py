@@ -201,7 +201,7 @@ def replay(
         transport.now_us = t_us
         d = app.step(t_s)
         decided.append((t_us, d, app.engaged))
-        for o in app._last_obstacles:
+        for o in app.last_view.obstacles:
             tracks[o.track_id] = _Obstacle(
                 (float(o.center_m[0]), float(o.center_m[1])), float(o.radius_m)
             )

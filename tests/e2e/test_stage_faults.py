@@ -163,7 +163,9 @@ def test_a_fault_in_the_tracker_brakes_on_the_arcs_and_recovers(monkeypatch):
     rig, ok, finite = _run(inject)
     assert holder["fn"].calls["raised"] > 0
     _check(rig, ok, finite, "static tracker", "fault in static tracker")
-    assert rig.app.static_backend.brake_errors > 0  # the brake lost the path: it used arcs
+    assert (
+        rig.app.static_backend.counters["brake_errors"] > 0
+    )  # the brake lost the path: it used arcs
 
 
 def test_an_intermittent_pose_filter_fault_every_7th_call_for_2_s():
