@@ -8,6 +8,7 @@ writing into the companion's pipe (another system, junk).
 
 from __future__ import annotations
 
+import math
 import random
 import socket
 from pathlib import Path
@@ -113,6 +114,20 @@ def test_messages_from_another_system_are_ignored_and_counted():
     assert link.counters["other_system"] == 2
     assert link.target_system == 1 and link.mode != 15  # still the autopilot's mode
     assert link.position is None or link.position.lat_deg != 0.0
+
+
+def test_a_non_finite_attitude_is_dropped_and_counted_not_fused():
+    sim, link, mine = _rig()
+    _run(sim, link, 3.0, until=lambda e: isinstance(e, MissionDownloaded))
+    good = link.attitude
+    assert good is not None
+    # the autopilot's own ids: a NaN yaw, then an infinite yaw rate
+    ap = Codec(1, 1)
+    mine.inbox.append(ap.encode(ap.mav.attitude_encode(99999, 0.0, 0.0, math.nan, 0.0, 0.0, 0.0)))
+    mine.inbox.append(ap.encode(ap.mav.attitude_encode(99999, 0.0, 0.0, 0.1, 0.0, 0.0, math.inf)))
+    link.update(sim.t_s)
+    assert link.counters["non_finite"] == 2
+    assert link.attitude is good  # the last finite sample stands
 
 
 def test_duplicated_and_reordered_mission_items_still_give_the_whole_mission():

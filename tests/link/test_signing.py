@@ -98,6 +98,19 @@ def test_the_link_reads_its_key_from_the_config_and_refuses_a_missing_one(monkey
         AutopilotLink(a, params=LinkParams(signing_key_env="TEST_SIGNING_KEY"))
 
 
+def test_the_link_counts_the_frames_its_key_refused(monkeypatch):
+    # a companion with a key hears an unsigned sender: nothing handled, every frame counted
+    monkeypatch.setenv("TEST_SIGNING_KEY", "rover field key")
+    a, b = pipe()
+    link = AutopilotLink(a, params=LinkParams(signing_key_env="TEST_SIGNING_KEY"))
+    plain = Codec(1, 1)
+    for _ in range(3):
+        b.write(plain.encode(plain.mav.heartbeat_encode(10, 3, 1 | 128, 15, 4)))
+    link.update(0.0)
+    assert link.counters["rejected_signing"] == 3
+    assert link.target_system is None  # the unsigned "autopilot" was not taken
+
+
 # ---------------------------------------------------------------------------- the codec
 
 
