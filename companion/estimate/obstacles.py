@@ -764,6 +764,7 @@ _MAP_STATE = frozenset(
         "_moving", "_alive", "_slot_track", "_free",
     }
 )  # fmt: skip
+_TRACK_VARS = "tracks' attributes"  # checkpoint key of the saved attributes of each track
 
 
 @dataclasses.dataclass(eq=False)
@@ -891,36 +892,35 @@ class ObstacleMap:
     def checkpoint(self) -> dict:
         """The map's state, to :meth:`restore` after an :meth:`update` that raised.
 
-        A copy of the tracks and their arrays; the reported
-        :class:`TrackedObstacle` objects (frozen) are shared, not copied.
+        The map's arrays and lists are copied; each track keeps its identity (the slot
+        list and the reports point at the same objects) and its attributes are saved as
+        they are: an update reassigns a track's arrays and numbers, it never writes into
+        them, so a shallow copy of each track's attributes is its whole state (about
+        0.3 us a track, against 2-3 us for a copy of the track; ~80 are held on a long
+        drive, and this runs every scan).
         """
-        # a copy of each track (its arrays copied, its frozen report shared) and of the
-        # map's arrays; the slot list points at the copies (an explicit copy: a deepcopy
-        # of the map cost a quarter of a control step with ~80 tracks held)
-        tracks = {
-            tid: dataclasses.replace(tr, x=tr.x.copy(), P=tr.P.copy())
-            for tid, tr in self._tracks.items()
-        }
-        by_old = {id(tr): tracks[tr.track_id] for tr in self._tracks.values()}
         state = {}
         for k, v in vars(self).items():
             if k not in _MAP_STATE:
                 continue
             if k == "_tracks":
-                state[k] = tracks
-            elif k == "_slot_track":
-                state[k] = [None if tr is None else by_old.get(id(tr), tr) for tr in v]
+                state[k] = dict(v)
             elif isinstance(v, np.ndarray):
                 state[k] = v.copy()
             elif isinstance(v, list):
                 state[k] = list(v)
             else:
                 state[k] = v  # numbers and tuples of frozen fits
+        state[_TRACK_VARS] = [(tr, vars(tr).copy()) for tr in self._tracks.values()]
         return state
 
     def restore(self, checkpoint: dict) -> None:
         """Go back to the state of a :meth:`checkpoint` (of this map)."""
-        vars(self).update(checkpoint)
+        state = dict(checkpoint)
+        for tr, saved in state.pop(_TRACK_VARS):
+            vars(tr).clear()
+            vars(tr).update(saved)
+        vars(self).update(state)
         self._out, self._out_at = {}, {}  # caches of reported tuples: rebuilt
 
     def update(

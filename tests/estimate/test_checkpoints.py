@@ -70,3 +70,52 @@ def test_an_obstacle_map_restored_from_a_checkpoint_reports_the_same_tracks(synt
         (o.track_id, tuple(o.center_m), o.radius_m) for o in before
     ]
     assert m.t_s == pytest.approx(0.5)
+
+
+def test_an_obstacle_map_restored_goes_on_exactly_as_a_twin_that_never_saw_the_scan(synth):
+    """The checkpoint keeps each track's own state (a shallow save of its attributes): after
+    a scan that moved every track, changed its hits and turned one moving, a restored map
+    and an untouched twin fold the same later scans to the same tracks, bit for bit."""
+    import copy
+
+    m = ObstacleMap(ObstacleMapParams())
+    rng = np.random.default_rng(5)
+
+    def obstacles(t):  # one post, one mover at 2 m/s across the view
+        return [((20.0, 3.0), 2.0), ((25.0, -6.0 + 2.0 * t), 1.0)]
+
+    for k in range(12):
+        t = 0.1 * (k + 1)
+        m.update(
+            scan_to_points(
+                synth.raycast_scan(t, (0.0, 0.0), 0.0, obstacles(t), rng=rng), 0.0, 0.0, 0.0
+            )
+        )
+    twin = copy.deepcopy(m)
+    cp = m.checkpoint()
+    # a scan that moves the tracks and adds one, then a half-folded state
+    scan = synth.raycast_scan(
+        1.3,
+        (0.0, 0.0),
+        0.0,
+        [((20.6, 3.4), 2.0), ((25.4, -2.9), 1.0), ((10.0, 0.0), 1.0)],
+        rng=np.random.default_rng(9),
+    )
+    m.update(scan_to_points(scan, 0.0, 0.0, 0.0))
+    assert [o.center_m for o in m.obstacles(1.3)] != [o.center_m for o in twin.obstacles(1.3)]
+    m._x[:] = math.nan
+    m.restore(cp)
+    for k in range(12, 20):
+        t = 0.1 * (k + 1)
+        scan = synth.raycast_scan(t, (0.0, 0.0), 0.0, obstacles(t), rng=np.random.default_rng(k))
+        for mm in (m, twin):
+            mm.update(scan_to_points(scan, 0.0, 0.0, 0.0))
+
+    def state(mm):
+        return [
+            (o.track_id, o.center_m, o.velocity_m_s, o.radius_m, o.is_moving)
+            for o in mm.obstacles(2.0)
+        ]
+
+    assert state(m) == state(twin)
+    assert any(o.is_moving for o in m.obstacles(2.0))  # the mover was tracked as one
