@@ -99,10 +99,3 @@ class ParameterTable:
             return i, f"Param {name} out of range {p.low:g}..{p.high:g}: {value:g}"
         p.value = float(int(value)) if p.ptype != REAL32 else float(value)
         return i, ""
-
-
-def decode_param_id(raw) -> str:
-    """PARAM_* ``param_id`` (bytes or str, NUL padded) to a str."""
-    if isinstance(raw, bytes | bytearray):
-        raw = raw.decode("ascii", errors="replace")
-    return str(raw).split("\x00", 1)[0]

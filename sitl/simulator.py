@@ -34,7 +34,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from companion.link.codec import mavlink
+from companion.link.codec import decode_param_id, mavlink
 from companion.link.signing import READ_ONLY_MESSAGES, TICKS_PER_S, Signing
 from companion.mission.geodesy import LocalFrame
 from companion.mission.items import (
@@ -50,7 +50,7 @@ from .link import MESSAGE_IDS, STREAM_GROUPS, Endpoint, ImpairedTransport
 from .missions import FENCE, MISSION, RALLY, MissionProtocol, MissionStore, store_item
 from .missions import item_from_message as _wire_from_msg
 from .options import DEFAULT_RATES_HZ, Mode, SimOptions
-from .params import ParameterTable, decode_param_id
+from .params import ParameterTable
 from .sensor import MIN_DISTANCE_CM, RangeSensor
 from .trace import Trace
 from .vehicle import VehicleModel

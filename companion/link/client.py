@@ -53,7 +53,7 @@ import dataclasses
 import math
 from typing import Any
 
-from companion.link.codec import Codec, mavlink
+from companion.link.codec import Codec, decode_param_id, mavlink
 from companion.link.signing import (
     TICKS_PER_S,
     Signing,
@@ -1021,10 +1021,7 @@ class AutopilotLink:
     def _on_param_value(self, now_s: float, msg: Any) -> None:
         if self._params is None:
             return
-        raw = msg.param_id
-        name = (raw.decode("ascii", "replace") if isinstance(raw, bytes) else str(raw)).split(
-            "\x00", 1
-        )[0]
+        name = decode_param_id(msg.param_id)
         self._params.on_param_value(now_s, name, float(msg.param_value))
         self._param_results(now_s)
 

@@ -30,13 +30,42 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 if TYPE_CHECKING:
     from companion.link.signing import Signing
 
-__all__ = ["mavlink", "Codec", "MAVLinkMessage"]
+__all__ = ["mavlink", "Codec", "MAVLinkMessage", "decode_param_id", "frame_length"]
 
 _HEADER_V1 = 6  # magic, len, seq, sysid, compid, msgid
 _HEADER_V2 = 10  # magic, len, incompat, compat, seq, sysid, compid, msgid[3]
 _MAX_PENDING = 4096  # a partial frame never needs more than 280 bytes
 
 MAVLinkMessage = mavlink.MAVLink_message
+
+
+def decode_param_id(raw) -> str:
+    """A ``PARAM_*`` message's ``param_id`` (bytes or str, NUL padded) as a str."""
+    if isinstance(raw, bytes | bytearray):
+        raw = raw.decode("ascii", errors="replace")
+    return str(raw).split("\x00", 1)[0]
+
+
+def frame_length(buf: bytes | bytearray, pos: int) -> int:
+    """Length in bytes of the frame starting at ``buf[pos]``, from its header.
+
+    Header, payload, CRC and (MAVLink 2, signed) the signature block. 0 when
+    ``buf[pos]`` is not a frame marker or too little of the header is there to
+    tell (a v2 frame needs its incompatibility flags, a v1 frame its length).
+    """
+    magic = buf[pos]
+    if magic == 0xFD:
+        if len(buf) - pos < 3:
+            return 0
+        n = buf[pos + 1] + _HEADER_V2 + 2
+        if buf[pos + 2] & mavlink.MAVLINK_IFLAG_SIGNED:
+            n += mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+        return n
+    if magic == 0xFE:
+        if len(buf) - pos < 2:
+            return 0
+        return buf[pos + 1] + _HEADER_V1 + 2
+    return 0
 
 
 def _add_extension_fields(base: type, names: list[str], fmt: str) -> type:
@@ -251,9 +280,7 @@ class Codec:
             hdr = _HEADER_V2 if buf[pos] == 0xFD else _HEADER_V1
             if n - pos < hdr:
                 break
-            length = buf[pos + 1] + hdr + 2
-            if buf[pos] == 0xFD and buf[pos + 2] & mavlink.MAVLINK_IFLAG_SIGNED:
-                length += mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+            length = frame_length(buf, pos)
             if buf[pos] == 0xFD and buf[pos + 2] & ~mavlink.MAVLINK_IFLAG_SIGNED & 0xFF:
                 self.garbage += 1  # unknown incompatibility flags: not a frame
                 pos += 1

@@ -30,7 +30,7 @@ import struct
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
-from companion.link.codec import Codec, mavlink
+from companion.link.codec import Codec, frame_length
 from companion.link.transport import Transport
 
 __all__ = [
@@ -106,29 +106,12 @@ def frame_source(frame: bytes) -> tuple[int, int]:
     return frame[3], frame[4]
 
 
-def _frame_length(buf: bytes | bytearray, pos: int) -> int:
-    """Length of the frame starting at ``pos`` from its header; 0 if not a frame marker."""
-    magic = buf[pos]
-    if magic == 0xFD:
-        if len(buf) - pos < 3:
-            return 0
-        n = buf[pos + 1] + 10 + 2
-        if buf[pos + 2] & mavlink.MAVLINK_IFLAG_SIGNED:
-            n += mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
-        return n
-    if magic == 0xFE:
-        if len(buf) - pos < 2:
-            return 0
-        return buf[pos + 1] + 6 + 2
-    return 0
-
-
 def _split(data: bytes) -> list[bytes] | None:
     """The frames ``data`` is made of, by their headers; None unless it is whole frames."""
     out = []
     pos, n = 0, len(data)
     while pos < n:
-        length = _frame_length(data, pos)
+        length = frame_length(data, pos)
         if length == 0 or pos + length > n:
             return None
         out.append(bytes(data[pos : pos + length]))
@@ -186,7 +169,7 @@ def read_tlog(path: str | Path) -> list[TlogRecord]:
     pos, n = 0, len(data)
     while pos + 9 <= n:
         (t_us,) = _STAMP.unpack_from(data, pos)
-        length = _frame_length(data, pos + 8)
+        length = frame_length(data, pos + 8)
         if length == 0 or pos + 8 + length > n:
             break
         out.append(TlogRecord(t_us, bytes(data[pos + 8 : pos + 8 + length])))

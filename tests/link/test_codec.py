@@ -2,7 +2,7 @@
 
 import random
 
-from companion.link.codec import Codec, mavlink
+from companion.link.codec import Codec, decode_param_id, frame_length, mavlink
 
 
 def _heartbeat(codec: Codec) -> bytes:
@@ -113,3 +113,21 @@ def test_frames_without_extension_decode_with_zeros():
     assert frame[1] <= 6  # payload length: seq, total, state, mode at most
     (r,) = b.decode(frame)
     assert r.mission_id == 0
+
+
+def test_frame_length_reads_v2_v1_and_signed_headers():
+    f = _heartbeat(Codec(1, 1))
+    assert frame_length(f, 0) == len(f)  # 10 header + 9 payload + 2 CRC
+    assert frame_length(b"xx" + f, 2) == len(f)
+    signed = bytearray(f)
+    signed[2] |= mavlink.MAVLINK_IFLAG_SIGNED
+    assert frame_length(signed, 0) == len(f) + mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+    assert frame_length(bytes([0xFE, 9]), 0) == 6 + 9 + 2  # MAVLink 1
+    assert frame_length(f[:2], 0) == 0  # v2 flags not there yet
+    assert frame_length(b"\x00" + f, 0) == 0  # not a marker
+
+
+def test_decode_param_id_strips_the_nul_padding():
+    assert decode_param_id(b"FENCE_ENABLE\x00\x00\x00\x00") == "FENCE_ENABLE"
+    assert decode_param_id("WP_SPEED\x00junk") == "WP_SPEED"
+    assert decode_param_id(bytearray(b"A" * 16)) == "A" * 16
