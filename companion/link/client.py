@@ -526,8 +526,18 @@ class AutopilotLink:
         reported ``mission_id`` (from an autopilot that reports none: the item count)
         differs from the held mission's.
         """
+        if self._download is not None or self._download_wanted:
+            return False
+        return self._held_mission_is_reported()
+
+    def _held_mission_is_reported(self) -> bool:
+        """The mission held is the one the last ``MISSION_CURRENT`` names (False if none held).
+
+        By ``mission_id``; from an autopilot that reports none, by the item count
+        (``total``, home not counted; no count reported: taken as the same).
+        """
         m = self.mission
-        if m is None or self._download is not None or self._download_wanted:
+        if m is None:
             return False
         if self.reported_mission_id:
             return self.reported_mission_id == m.mission_id
@@ -799,14 +809,8 @@ class AutopilotLink:
             return
         if self._download_wanted:
             return
-        if self.mission is None:
-            changed = True  # none held (the first download failed): try again
-        elif mission_id:
-            changed = mission_id != self.mission.mission_id
-        else:
-            # An autopilot that reports no id: a different item count means a new mission.
-            changed = bool(total) and total != len(self.mission.items) - 1
-        if changed:
+        # none held (the first download failed): try again; else a new id (or count)
+        if not self._held_mission_is_reported():
             self._events.append(MissionChanged(now_s, mission_id))
             self._download_wanted = True
 
