@@ -43,7 +43,6 @@ __all__ = [
     "FenceError",
     "corridor_fence_polygon",
     "fence_items",
-    "polygon_from_items",
 ]
 
 _TOL0_M = 0.25
@@ -176,32 +175,6 @@ def fence_items(frame: LocalFrame, vertices_m) -> list[MissionItem]:
         )
         for i in range(n)
     ]
-
-
-def polygon_from_items(frame: LocalFrame, items) -> list[np.ndarray]:
-    """The inclusion polygons of a list of fence items, each (V, 2) ENU metres.
-
-    Each polygon is ``param1`` consecutive ``..._VERTEX_INCLUSION`` items; other
-    fence items are skipped. Raises :class:`FenceError` on a truncated polygon.
-    """
-    items = list(items)
-    out: list[np.ndarray] = []
-    i = 0
-    while i < len(items):
-        it = items[i]
-        if it.command != mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION:
-            i += 1
-            continue
-        n = int(it.param1)
-        group = items[i : i + n]
-        if n < 3 or len(group) < n:
-            raise FenceError(f"inclusion polygon at item {i}: {n} vertices, {len(group)} there")
-        lat = np.array([g.x_lat_deg for g in group])
-        lon = np.array([g.y_lon_deg for g in group])
-        e, nn = frame.to_enu(lat, lon)
-        out.append(np.column_stack([e, nn]))
-        i += n
-    return out
 
 
 #: What ``companion run --fence-enable`` sets on the autopilot (ArduPilot Rover's

@@ -19,9 +19,10 @@ import pytest
 
 from companion.config import Config
 from companion.link.codec import mavlink as M
-from companion.mission.fence import FenceParams, polygon_from_items
+from companion.mission.fence import FenceParams
 from companion.mission.geodesy import LocalFrame
 from companion.mission.scenario import load_scenario
+from sitl.fence import GeoFence
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _e2e_helpers import REPO, SCENARIOS, LockstepRig  # noqa: E402
@@ -47,7 +48,7 @@ def test_companion_uploads_the_corridor_fence_and_sets_params_only_when_asked(fe
     assert len(FENCE_COUNTS(rig.tap)) == 1  # once per mission
     home = app.route.waypoints_m[0]
     frame = LocalFrame(*sim.home[:2], 0.0)
-    (stored,) = polygon_from_items(frame, sim.mission_items(M.MAV_MISSION_TYPE_FENCE))
+    (stored,) = GeoFence(sim.mission_items(M.MAV_MISSION_TYPE_FENCE), frame).inclusion
     assert np.max(np.abs(stored - app.fence_vertices_m)) < 0.05, home
     texts = [r.msg.text for r in rig.tap.of("STATUSTEXT", src_component=191)]
     assert any(t.startswith("companion: fence uploaded, ") for t in texts), texts

@@ -13,9 +13,9 @@ import numpy as np
 import shapely
 
 from companion.link.codec import mavlink as M
-from companion.mission.fence import polygon_from_items
 from companion.mission.geodesy import LocalFrame
 from companion.mission.scenario import load_scenario
+from sitl.fence import GeoFence
 
 sys.path.insert(0, str(Path(__file__).parent))
 sys.path.insert(0, str(Path(__file__).parents[1] / "sitl"))
@@ -56,7 +56,7 @@ def test_companion_run_fence_enable_uploads_the_fence_and_sets_the_params(proces
         assert {it.command for it in items} == {M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION}
         sc = load_scenario(SCENARIO)
         frame = LocalFrame(sc.origin.lat_deg, sc.origin.lon_deg)
-        (poly_xy,) = polygon_from_items(frame, items)
+        (poly_xy,) = GeoFence(items, frame).inclusion
         poly = shapely.Polygon(poly_xy)
         wp, widths = np.asarray(sc.mission.waypoints_m), sc.mission.widths_m
         corridor = shapely.union_all(

@@ -7,14 +7,10 @@ import pytest
 import shapely
 
 from companion.link.codec import Codec, mavlink
-from companion.mission.fence import (
-    FenceError,
-    corridor_fence_polygon,
-    fence_items,
-    polygon_from_items,
-)
+from companion.mission.fence import FenceError, corridor_fence_polygon, fence_items
 from companion.mission.geodesy import LocalFrame
 from companion.mission.scenario import load_scenario
+from sitl.fence import GeoFence
 from sitl.missions import FENCE, item_from_message, store_item
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "configs" / "scenarios"
@@ -112,7 +108,8 @@ def test_items_round_trip_through_the_wire_and_the_autopilot_storage():
         kept, result = store_item(wire, FENCE)
         assert result == M.MAV_MISSION_ACCEPTED
         stored.append(kept)
-    (back,) = polygon_from_items(FRAME, stored)
+    fence = GeoFence(stored, FRAME)  # as the simulated autopilot reads them
+    (back,) = fence.inclusion
+    assert not (fence.exclusion or fence.circles_in or fence.circles_out)
     assert np.max(np.hypot(*(back - poly).T)) < 0.02  # degE7 is 1.1 cm
-    with pytest.raises(FenceError):
-        polygon_from_items(FRAME, stored[:-1])
+    assert not GeoFence(stored[:-1], FRAME).has_areas  # a truncated polygon is no fence
