@@ -65,6 +65,12 @@ class ImpairedTransport:
         self.dropped_in = 0
         self.dropped_out = 0
 
+    def _count_muted(self, chunk: bytes) -> None:
+        """Count the frames in a chunk lost to an outage (a stream chunk may hold several)."""
+        if self._muted_codec is None:
+            self._muted_codec = Codec(1, 1, keep_unknown=True)
+        self.packets_muted += len(self._muted_codec.decode(chunk, end_of_datagram=self.datagram))
+
     @property
     def dropped(self) -> int:
         return self.dropped_in + self.dropped_out
@@ -172,7 +178,10 @@ class Endpoint:
         self.packets_out = 0
         #: a link outage (``SimOptions.link_outages_s``): nothing is read or sent
         self.muted = False
-        self.packets_muted = 0  # packets not sent or not heard because of an outage
+        self.packets_muted = 0  # frames not sent or not heard because of an outage
+        #: frames the endpoint did not hear are counted by a parser of their own
+        #: (a fresh one each outage), which never touches ``codec``'s state
+        self._muted_codec: Codec | None = None
 
     def set_interval(self, name: str, interval_s: float, t_s: float) -> None:
         """Stream ``name`` every ``interval_s`` (0 stops it), from ``t_s`` on."""
@@ -198,13 +207,21 @@ class Endpoint:
 
     def receive(self) -> list:
         out = []
+        if not self.muted:
+            self._muted_codec = None  # the outage is over: its partial frame is lost too
         for chunk in self.transport.read():
             if self.muted:  # lost on the way: never decoded, never answered
-                self.packets_muted += 1
+                self._count_muted(chunk)
                 continue
             out.extend(self.codec.decode(chunk, end_of_datagram=self.datagram))
         self.packets_in += len(out)
         return out
+
+    def _count_muted(self, chunk: bytes) -> None:
+        """Count the frames in a chunk lost to an outage (a stream chunk may hold several)."""
+        if self._muted_codec is None:
+            self._muted_codec = Codec(1, 1, keep_unknown=True)
+        self.packets_muted += len(self._muted_codec.decode(chunk, end_of_datagram=self.datagram))
 
     @property
     def dropped(self) -> int:

@@ -69,3 +69,49 @@ def test_the_cli_flags_parse_and_refuse_bad_values():
     with pytest.raises(SettingsError, match="link_outages_s"):
         SimOptions(link_outages_s=((1.0, -2.0),))
     assert "--link-outage" in build_parser().format_help()
+
+
+def test_an_outage_on_a_stream_link_counts_the_frames_not_the_reads():
+    """TCP delivers several frames in one read: each one lost is counted, and a frame
+    split across reads once."""
+    import time
+
+    from companion.link.codec import Codec, frame_length
+    from companion.link.transport import TcpServerTransport, TcpTransport
+    from sitl.link import Endpoint
+
+    server = TcpServerTransport("127.0.0.1", 0)
+    client = None
+    try:
+        port = server.server.getsockname()[1]
+        client = TcpTransport("127.0.0.1", port)
+        ep = Endpoint("companion", server, {})
+        assert ep.datagram is False
+        ep.muted = True
+        gcs = Codec(255, 190)
+        frames = b"".join(
+            gcs.encode(gcs.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+            for _ in range(5)
+        )
+
+        def _read_until(done) -> list:
+            got, deadline = [], time.monotonic() + 10.0
+            while not done(got) and time.monotonic() < deadline:
+                got.extend(ep.receive())
+                time.sleep(0.01)
+            return got
+
+        cut = len(frames) // 2  # the third frame split across two writes
+        client.write(frames[:cut])
+        _read_until(lambda _got: ep.packets_muted >= 2)
+        client.write(frames[cut:])
+        assert _read_until(lambda _got: ep.packets_muted >= 5) == []  # none heard
+        assert ep.packets_muted == 5
+        ep.muted = False
+        client.write(frames[: frame_length(frames, 0)])  # one frame after the outage: heard
+        assert [m.get_type() for m in _read_until(lambda got: got)] == ["HEARTBEAT"]
+        assert ep.packets_muted == 5 and ep.packets_in == 1
+    finally:
+        if client is not None:
+            client.close()
+        server.close()
