@@ -72,6 +72,21 @@ def _add_avoidance(p: argparse.ArgumentParser) -> None:
 # ---------------------------------------------------------------------------- run
 
 
+def _fence_enable_help() -> str:
+    """``--fence-enable``'s help, naming what :data:`~companion.mission.fence.ENABLE_PARAMS` sets."""
+    from companion.mission.fence import ENABLE_PARAMS
+
+    sets = "; ".join(
+        f"{name}: {why}" if callable(value) else f"{name}={value:g}: {why}"
+        for name, value, why in ENABLE_PARAMS
+    )
+    return (
+        f"also set the autopilot's fence parameters once connected ({sets}); without it no "
+        "parameter is ever changed (the corridor fence is uploaded either way unless "
+        "[fence] upload = false)"
+    )
+
+
 def _add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--connect",
@@ -89,10 +104,7 @@ def _add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--fence-enable",
         action="store_true",
-        help="also set the autopilot's fence parameters once connected: FENCE_ENABLE=1, "
-        "FENCE_TYPE=4 (polygons), FENCE_ACTION=2 (Hold), AVOID_ENABLE bit 0 (UseFence); "
-        "without it no parameter is ever changed (the corridor fence is uploaded either "
-        "way unless [fence] upload = false)",
+        help=_fence_enable_help(),
     )
     p.add_argument("--duration-s", type=float, metavar="T", help="stop after T seconds")
     _add_record_arguments(p)
