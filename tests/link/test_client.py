@@ -211,3 +211,27 @@ def test_a_vehicle_with_home_only_is_not_downloaded_again_and_again():
     assert downloads and all(len(e.mission.items) == 1 for e in downloads)
     assert len(downloads) == 1  # MISSION_CURRENT.total 0xFFFF is no mission, not a change
     assert rig.link.mission_up_to_date
+
+
+def test_an_autopilot_without_mission_ids_is_compared_by_item_count():
+    """MISSION_CURRENT.mission_id 0 (no id reported): the held mission is the one
+    reported while ``total`` matches its item count, and a new count is a change."""
+    from companion.link.codec import Codec
+
+    rig = Rig()
+    assert rig.run(10.0, until=lambda e: isinstance(e, MissionDownloaded))
+    n = len(rig.link.mission.items) - 1  # MISSION_CURRENT.total leaves home out
+    autopilot = Codec(1, 1)
+    t_s = rig.sim.t_s
+
+    def report(total: int) -> list:
+        nonlocal t_s
+        msg = autopilot.mav.mission_current_encode(0, total, mavlink.MISSION_STATE_ACTIVE, 1)
+        rig.link.transport.peer.write(autopilot.encode(msg))  # mission_id left 0
+        t_s += CONTROL_DT_S
+        return rig.link.update(t_s)
+
+    assert not [e for e in report(n) if isinstance(e, MissionChanged)]
+    assert rig.link.mission_up_to_date
+    assert [e for e in report(n + 1) if isinstance(e, MissionChanged)]
+    assert not rig.link.mission_up_to_date
