@@ -149,21 +149,21 @@ def run_simulation(
     mine, theirs = pipe("companion")
     sim.add_endpoint("companion", theirs, loss=loss, latency_s=latency_s)
     records = Records(tlog=tlog, decisions=decisions, time_base=TimeBase.lockstep())
-    app = Companion(
-        records.wrap(mine), config=config, avoidance=avoidance, engage=True, start_s=0.0
-    )
-    records.attach(
-        app,
-        start_s=0.0,
-        header={
-            "source": "simulate",
-            "scenario": scenario.name,
-            "seed": scenario.seed if seed is None else seed,
-        },
-    )
-    if inject is not None:
-        inject(app)
-    try:
+    try:  # from here every record opened (the tlog now, the decision log in attach) is closed
+        app = Companion(
+            records.wrap(mine), config=config, avoidance=avoidance, engage=True, start_s=0.0
+        )
+        records.attach(
+            app,
+            start_s=0.0,
+            header={
+                "source": "simulate",
+                "scenario": scenario.name,
+                "seed": scenario.seed if seed is None else seed,
+            },
+        )
+        if inject is not None:
+            inject(app)
         return _run(sim, app, scenario, config, avoidance, physics_dt_s, time_limit_s, settle_s,
                     vo_at_s)  # fmt: skip
     finally:

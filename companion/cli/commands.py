@@ -28,6 +28,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import math
@@ -127,20 +128,34 @@ def run_run(args: argparse.Namespace) -> int:
         transport = open_transport(args.connect)
     except TransportError as exc:
         raise CliError(str(exc)) from None
-    wall0_us = time.time_ns() // 1000
-    start = time.monotonic()
-    # the tlog's stamps: the wall clock at start, then the monotonic clock the loop steps on
-    records = Records(tlog=args.tlog, decisions=args.decisions, time_base=TimeBase(wall0_us, start))
-    transport = records.wrap(transport)
-    app = Companion(
-        transport,
-        config=config,
-        avoidance=args.avoidance,
-        engage=args.engage,
-        start_s=start,
-        fence_enable=args.fence_enable,
-    )
-    records.attach(app, start_s=start, header={"source": "run", "connect": args.connect})
+    # from here every resource opened (the link, the tlog, the decision log) is closed on
+    # any failure, also one while opening the next
+    with contextlib.ExitStack() as opened:
+        opened.callback(transport.close)
+        wall0_us = time.time_ns() // 1000
+        start = time.monotonic()
+        # the tlog's stamps: the wall clock at start, then the monotonic clock the loop steps on
+        records = Records(
+            tlog=args.tlog, decisions=args.decisions, time_base=TimeBase(wall0_us, start)
+        )
+        opened.callback(records.close)  # closed first (last in, first out), then the link
+        transport = records.wrap(transport)
+        app = Companion(
+            transport,
+            config=config,
+            avoidance=args.avoidance,
+            engage=args.engage,
+            start_s=start,
+            fence_enable=args.fence_enable,
+        )
+        records.attach(app, start_s=start, header={"source": "run", "connect": args.connect})
+        _drive(app, records, args, config, start)
+    return 0
+
+
+def _drive(app, records, args: argparse.Namespace, config, start: float) -> None:
+    """The real-time loop of ``companion run`` until a signal or ``--duration-s``; then the
+    zero setpoint and the stop message (the caller closes the link and the records)."""
     stop = {"why": None}
 
     def _on_signal(signum, _frame):
@@ -171,10 +186,7 @@ def run_run(args: argparse.Namespace) -> int:
         if app.engaged:
             app.link.send_velocity_yaw_rate(now, 0.0, 0.0)
         app.link.send_statustext(f"companion: stopped ({stop['why']})")
-        transport.close()
-        records.close()
         log.info("companion: stopped (%s)", stop["why"])
-    return 0
 
 
 # ---------------------------------------------------------------------------- simulate

@@ -98,6 +98,13 @@ class DecisionLog:
         self._flush_every = flush_every
         self._pending = 0
         self.steps = 0
+        try:
+            self._write_header(config, avoidance, engage, start_s, time_base, header)
+        except BaseException:
+            self._f.close()  # nobody holds the log yet to close it
+            raise
+
+    def _write_header(self, config, avoidance, engage, start_s, time_base, header) -> None:
         head = {
             "schema_version": SCHEMA_VERSION,
             "kind": "header",
