@@ -125,16 +125,34 @@ def threats(
     """
     if tracks.n == 0:
         return np.zeros(0, bool)
+    tca, miss, now = closest_approach(x_m, y_m, velocity_m_s, tracks, horizon_s=horizon_s)
+    reach = tracks.radii_m + body_radius_m + miss_m
+    near_now = now < reach
+    coming = (tca >= 0.0) & (tca <= horizon_s) & (miss < reach)
+    return near_now | coming
+
+
+def closest_approach(
+    x_m: float, y_m: float, velocity_m_s: np.ndarray, tracks: MovingTracks, *, horizon_s: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each moving track's closest approach to the vehicle holding its velocity.
+
+    Returns
+    -------
+    tca_s : (O,) array
+        Time to closest approach, s (negative: it is moving away; 0 for no relative motion).
+    miss_m : (O,) array
+        Centre distance at that time clipped to [0, ``horizon_s``], m.
+    distance_m : (O,) array
+        Centre distance now, m.
+    """
     d = tracks.centers_m - np.array([x_m, y_m])  # track relative to the vehicle
     w = tracks.velocities_m_s - np.asarray(velocity_m_s, float)[None, :]  # its relative velocity
     ww = np.einsum("ij,ij->i", w, w)
     tca = np.where(ww > 1e-12, -np.einsum("ij,ij->i", d, w) / np.maximum(ww, 1e-12), 0.0)
     tca_c = np.clip(tca, 0.0, horizon_s)
     miss = np.hypot(d[:, 0] + w[:, 0] * tca_c, d[:, 1] + w[:, 1] * tca_c)
-    reach = tracks.radii_m + body_radius_m + miss_m
-    near_now = np.hypot(d[:, 0], d[:, 1]) < reach
-    coming = (tca >= 0.0) & (tca <= horizon_s) & (miss < reach)
-    return near_now | coming
+    return tca, miss, np.hypot(d[:, 0], d[:, 1])
 
 
 class VOBackend:
@@ -248,19 +266,26 @@ class VOBackend:
     def _threat(self, view, tracks: MovingTracks, factor: float = 1.0) -> bool:
         if tracks.n == 0:
             return False
+        return bool(self._threatening(view, tracks, factor).any())
+
+    def _held_velocity(self, view) -> np.ndarray:
+        """The vehicle's velocity if it holds its speed and heading, m/s."""
         est = view.estimate
         v = max(est.speed_m_s, 0.0)
-        vel = v * np.array([math.cos(est.heading_rad), math.sin(est.heading_rad)])
-        hit = threats(
+        return v * np.array([math.cos(est.heading_rad), math.sin(est.heading_rad)])
+
+    def _threatening(self, view, tracks: MovingTracks, factor: float = 1.0) -> np.ndarray:
+        """(O,) bool: which of ``tracks`` threaten within ``factor`` x the engage horizon."""
+        est = view.estimate
+        return threats(
             est.x_m,
             est.y_m,
-            vel,
+            self._held_velocity(view),
             tracks,
             horizon_s=factor * self.switching.engage_tca_s,
             body_radius_m=self.model.body_radius_m,
             miss_m=self.switching.engage_miss_m,
         )
-        return bool(hit.any())
 
     def wants_control(self, view) -> bool:
         if self.route is None or self.static.result is None:
@@ -292,13 +317,22 @@ class VOBackend:
         return True
 
     def _threat_reason(self, view, tracks: MovingTracks) -> str:
+        """Names the threatening track that comes closest soonest (the one :meth:`_threat`
+        engaged for; of two as soon, the nearer)."""
         est = view.estimate
-        d = np.hypot(tracks.centers_m[:, 0] - est.x_m, tracks.centers_m[:, 1] - est.y_m)
-        k = int(np.argmin(d))
+        horizon = self.switching.engage_tca_s
+        tca, _, dist = closest_approach(
+            est.x_m, est.y_m, self._held_velocity(view), tracks, horizon_s=horizon
+        )
+        hit = np.flatnonzero(self._threatening(view, tracks))
+        if hit.size == 0:  # not called so; name the nearest
+            hit = np.arange(tracks.n)
+        soon = np.maximum(tca[hit], 0.0)  # one already close and moving away: now
+        k = int(hit[np.lexsort((dist[hit], soon))[0]])
         sp = float(np.hypot(*tracks.velocities_m_s[k]))
         return (
-            f"moving obstacle (track {int(tracks.ids[k])}, {sp:.1f} m/s) {d[k]:.0f} m away "
-            f"within {self.switching.engage_tca_s:g} s of closest approach"
+            f"moving obstacle (track {int(tracks.ids[k])}, {sp:.1f} m/s) {dist[k]:.0f} m away, "
+            f"closest approach in {max(float(tca[k]), 0.0):.1f} s (within {horizon:g} s)"
         )
 
     def _switch(self, t_s: float, to: str, reason: str) -> None:

@@ -89,3 +89,16 @@ def test_the_speed_command_leads_the_vehicles_lag():
     # cmd = v + (v' - v) max(tau, dt) / dt, clipped to [0, v_max]
     want = min(max(v + (vd.speed_m_s - v) * max(tau, dt) / dt, 0.0), 10.0)
     assert math.isclose(d.speed_m_s, want, abs_tol=1e-9)
+
+
+def test_the_switch_names_the_track_that_threatens_not_the_nearest():
+    sup, vo, _ = rig()
+    # nearest, 8 m to the side, moving away: no threat; the crosser 18 m off meets the vehicle
+    away = mover(5.0, -8.0, 0.0, -2.0, track_id=4)
+    crosser = mover(20.0, 10.0, 0.0, -2.5, track_id=9)  # closest approach in 3.2 s
+    view = WorldView(t_s=1.1, estimate=estimate(x=5.0, speed=5.0, t=1.1), obstacles=(away, crosser))
+    d = sup.step(view)
+    assert d.backend == "vo"
+    reason = vo.switches[-1].reason
+    assert "track 9" in reason and "track 4" not in reason, reason
+    assert "18 m away" in reason and "closest approach in 3.2 s" in reason, reason
