@@ -151,3 +151,24 @@ def test_avoidance_none_ignores_the_horizon():
     sup.step(WorldView(t_s=1.0, estimate=estimate()))
     d = sup.step(WorldView(t_s=1.1, estimate=estimate(x=10.0, speed=5.0)))
     assert d.stop_reason is None and d.speed_m_s > 0.0
+
+
+def test_refits_are_remembered_for_the_current_path_only():
+    # the same track grows onto each new path in turn: one refit per path, and the
+    # memory of what was counted holds only the current path's (it does not grow)
+    sup, backend = make()
+    sup.set_route(ROUTE)
+    t, counts, held = 1.0, [], []
+    sizes = [(3.5, 0.5), (3.5, 6.0), (-8.0, 0.5), (-8.0, 9.0), (9.0, 0.5), (9.0, 10.0)]
+    sizes += [(3.5, 0.5), (3.5, 6.0)]
+    for y, r in sizes:
+        o = obstacle(40.0, y, r, track_id=7)
+        for _ in range(2):
+            sup.step(WorldView(t_s=t, estimate=estimate(x=1.0, t=t), obstacles=(o,)))
+            t += 1.1
+        counts.append(backend.counters["refit_blocks"])
+        held.append(set(backend._refits_counted))
+        assert all(v == backend.plan_version for v, _ in backend._refits_counted)
+    assert counts == [0, 1, 1, 2, 2, 3, 3, 4]  # as when every path's were kept
+    assert backend.plan_version == 4 and held[-1] == {(4, 7)}
+    assert max(len(h) for h in held) == 1
