@@ -134,7 +134,7 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="fewer decision-time repetitions")
     ap.add_argument(
         "--heldout-seeds",
-        default="7,11",
+        default="7,11,21",
         help="also run hybrid on worlds generated with these seeds (not shipped); '': skip",
     )
     ap.add_argument("--heldout-count", type=int, default=40)
@@ -175,6 +175,7 @@ def main(argv=None) -> int:
     ablation = [
         ("shipped", _row("hybrid, orbits off", run_companion(SETS, ["hybrid"], args.jobs, off)))
     ]
+    pooled = []  # every held-out run, for the table by class
     for seed in [int(x) for x in args.heldout_seeds.split(",") if x.strip()]:
         import tempfile
 
@@ -190,12 +191,18 @@ def main(argv=None) -> int:
                     _row("hybrid, orbits off", run_companion(held, ["hybrid"], args.jobs, off)),
                 )
             )
+        pooled += got
         hits = sorted(r["name"] for r in got if r["collisions"] > 0)
         body += (
             f"\n\nHeld out: {len(got)} worlds generated with `--seed {seed}` "
             "(the same classes, not shipped), hybrid:\n\n"
             + markdown_table(headers, [_row("hybrid (held out)", got)])
             + f"\n\nCollided: {', '.join(hits) or 'none'}."
+        )
+    if pooled:
+        body += (
+            f"\n\nHeld out by class, the {len(pooled)} held-out runs above pooled "
+            "(hybrid; where the collisions are):\n\n" + _by_class(pooled, headers)
         )
     body += (
         "\n\nAblation: hybrid with the orbit prediction off (`--set avoid_orbits.enabled=false`), "
@@ -215,6 +222,16 @@ def main(argv=None) -> int:
     body += "\n\n" + _orbit_fit_times(reps)
     write_section("avoid", "Moving obstacles: hybrid, static, none and ORCA (bench/avoid.py)", body)
     return 0
+
+
+def _by_class(rows: list[dict], headers: list[str]) -> str:
+    """The runs grouped by scenario class (``moving-<class>-NNN``), one row each."""
+    groups: dict[str, list[dict]] = {}
+    for r in rows:
+        cls = r["name"].removeprefix("moving-").rsplit("-", 1)[0]
+        groups.setdefault(cls, []).append(r)
+    table = [[cls, *_row("hybrid", g)[1:]] for cls, g in sorted(groups.items())]
+    return markdown_table(["class", *headers[1:]], table)
 
 
 def _orbit_fit_times(reps: int) -> str:
