@@ -1072,6 +1072,9 @@ def run_command(args: argparse.Namespace) -> int:
             )
 
     old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+    # Ctrl-C too, whatever the disposition inherited (a shell starts background jobs with
+    # SIGINT ignored, and Python then installs no KeyboardInterrupt for it)
+    old_int = signal.signal(signal.SIGINT, _raise_interrupt)
     interrupted = False
     wall0 = time.perf_counter()
     try:
@@ -1091,7 +1094,7 @@ def run_command(args: argparse.Namespace) -> int:
         bar.close()
         signal.signal(signal.SIGTERM, old_term)
     # Writing what finished is not interrupted by a second Ctrl-C.
-    old_int = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         write_csv(rows, out)
         doc = summary_document(

@@ -400,13 +400,21 @@ def test_crash_timeout_and_dead_worker_are_rows(tmp_path):
     assert "failed: hairpin seed 1 hybrid: timeout" in stdout
 
 
-def test_ctrl_c_writes_the_finished_rows_and_exits_non_zero(tmp_path):
+@pytest.mark.parametrize("inherited", [signal.SIG_DFL, signal.SIG_IGN], ids=["default", "ignored"])
+def test_ctrl_c_writes_the_finished_rows_and_exits_non_zero(tmp_path, inherited):
+    # "ignored": how a shell without job control starts a background job (make test &);
+    # Python then installs no KeyboardInterrupt, so the sweep must set its own handler
     out = tmp_path / "i.csv"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     argv = [sys.executable, "-m", "companion", "sweep", FIG8, HAIRPIN, "--seeds", "0-3"]
     argv += ["--avoidance", "hybrid,none", "--workers", "1", "--no-progress", "--out", out]
     proc = subprocess.Popen(
-        [str(a) for a in argv], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+        [str(a) for a in argv],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, inherited),
     )
     try:
         for line in proc.stderr:
