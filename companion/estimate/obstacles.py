@@ -148,14 +148,7 @@ class ObstacleMapParams:
         unit="m",
         gt=0,
     )
-    max_split_rounds: int = param(
-        6,
-        doc="rounds of splitting per scan: each round cuts every cluster still off its circle "
-        "in two at its largest range step, which on a wall of posts is often not between "
-        "two posts, so a wall seen as one cluster can need several",
-        ge=0,
-        le=10,
-    )
+    max_split_rounds: int = param(2, doc="rounds of splitting per scan", ge=0, le=10)
     refit_max_points: int = param(
         4,
         doc="a partial cluster of at most this many returns is refitted with its track's radius",

@@ -39,9 +39,6 @@ WORLDS = sorted(p.stem for p in (SCENARIOS / "moving").glob("*.toml"))
 KNOWN_COLLIDING = {
     "moving-fig19-002",
     "moving-pinch-003",
-    # since walls of posts are split post by post (obstacles.max_split_rounds 2 -> 6: 33
-    # -> 21 collisions on 349 held-out worlds, 9 -> 1 missed goals; bench/RESULTS.md)
-    "moving-pinch-004",
 }
 
 

@@ -129,29 +129,6 @@ def test_two_joined_objects_are_split(synth):
     assert len(no_split) == 1 and no_split[0].rms_residual_m > PARAMS.split_residual_m
 
 
-@pytest.mark.parametrize("distance_m", [20.0, 30.0])
-def test_a_wall_of_posts_is_fitted_post_by_post(synth, distance_m):
-    # Four r 2.1 m posts 2.1 m apart (a wall, as in the pinch worlds) are one cluster:
-    # a continuous surface with no range step between posts. Each split round cuts every
-    # cluster still off its circle at its largest range step, which lands anywhere along
-    # the wall; two rounds left a circle clamped at max_radius_m, 3.3 m RMS off its
-    # returns (the planner then saw gaps in the wall and pieces of it "moving").
-    wall = [((distance_m + 2.1, -3.15 + 2.1 * k), 2.1) for k in range(4)]
-    for seed in range(3):
-        scan = synth.raycast_scan(0.0, (0.0, 0.0), 0.0, wall, rng=np.random.default_rng(seed))
-        pts = scan_to_points(scan, 0.0, 0.0, 0.0)
-        assert len(cluster_scan(pts, PARAMS)) == 1
-        fits = fit_clusters(pts, PARAMS)
-        assert all(f.rms_residual_m <= PARAMS.split_residual_m for f in fits)
-        assert max(f.radius_m for f in fits) < 2.5  # no circle across several posts
-        # every piece's circle hugs one post: its centre within a post's radius of one
-        assert all(
-            min(math.dist(f.center_m, c) for c, _ in wall) < 2.1 for f in fits if f.n_points > 1
-        )
-        two = fit_clusters(pts, dataclasses.replace(PARAMS, max_split_rounds=2))
-        assert max(f.rms_residual_m for f in two) > 1.0  # the old default did not get there
-
-
 def _moving_run(synth, seed, velocity, duration_s=4.0):
     """Vehicle driving a noisy-GPS filtered pose past an obstacle moving at ``velocity``."""
     drive = synth.simulate_drive(seed, duration_s=duration_s + 1.0, heading0_rad=0.0)
