@@ -864,8 +864,8 @@ class StaticPlannerBackend:
             self.result = result
             self.tracker = PathTracker(result.trajectory, self.pursuit, self.progress)
             self.plan_version += 1
-            # refits are counted once per path and track: those of older paths cannot count again
-            self._refits_counted = {k for k in self._refits_counted if k[0] == self.plan_version}
+            # refits are counted once per path and track; the new path has none counted yet
+            self._refits_counted.clear()
             self.plans.append((t, result))
             self._planned_obstacles = circles
             self._planned_track_ids = frozenset(self._seen_track_ids)

@@ -65,12 +65,6 @@ class ImpairedTransport:
         self.dropped_in = 0
         self.dropped_out = 0
 
-    def _count_muted(self, chunk: bytes) -> None:
-        """Count the frames in a chunk lost to an outage (a stream chunk may hold several)."""
-        if self._muted_codec is None:
-            self._muted_codec = Codec(1, 1, keep_unknown=True)
-        self.packets_muted += len(self._muted_codec.decode(chunk, end_of_datagram=self.datagram))
-
     @property
     def dropped(self) -> int:
         return self.dropped_in + self.dropped_out

@@ -293,8 +293,9 @@ class VOBackend:
         tracks = self._moving(view)
         t = view.t_s
         if not self.active:
-            if self._threat(view, tracks):
-                self._switch(t, "vo", self._threat_reason(view, tracks))
+            hit = self._threatening(view, tracks) if tracks.n else np.zeros(0, bool)
+            if hit.any():
+                self._switch(t, "vo", self._threat_reason(view, tracks, np.flatnonzero(hit)))
                 self.active = True
                 self._calm_since_s = None
                 self.last_vo_decision = None
@@ -316,17 +317,14 @@ class VOBackend:
             return False
         return True
 
-    def _threat_reason(self, view, tracks: MovingTracks) -> str:
-        """Names the threatening track that comes closest soonest (the one :meth:`_threat`
-        engaged for; of two as soon, the nearer)."""
+    def _threat_reason(self, view, tracks: MovingTracks, hit: np.ndarray) -> str:
+        """Names, of the threatening tracks ``hit`` (indices), the one that comes closest
+        soonest (of two as soon, the nearer)."""
         est = view.estimate
         horizon = self.switching.engage_tca_s
         tca, _, dist = closest_approach(
             est.x_m, est.y_m, self._held_velocity(view), tracks, horizon_s=horizon
         )
-        hit = np.flatnonzero(self._threatening(view, tracks))
-        if hit.size == 0:  # not called so; name the nearest
-            hit = np.arange(tracks.n)
         soon = np.maximum(tca[hit], 0.0)  # one already close and moving away: now
         k = int(hit[np.lexsort((dist[hit], soon))[0]])
         sp = float(np.hypot(*tracks.velocities_m_s[k]))

@@ -70,13 +70,13 @@ import numpy as np
 from companion.link.codec import mavlink
 from companion.mission.geodesy import LocalFrame
 from companion.mission.items import (
-    CORRIDOR_SCRIPT_ID,
-    MAV_CMD_DO_SEND_SCRIPT_MESSAGE,
     MAV_CMD_NAV_WAYPOINT,
     GeoRoute,
     MissionError,
     MissionItem,
+    check_corridor_item,
     geo_route_from_local,
+    is_corridor_item,
     items_from_route,
     local_from_geo_route,
     route_from_items,
@@ -231,14 +231,6 @@ def _frame_name(frame: int) -> str:
     return f"{frame} ({entry.name})" if entry is not None else str(frame)
 
 
-def _is_corridor_item(item: MissionItem) -> bool:
-    return (
-        item.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE
-        and math.isfinite(item.param1)
-        and int(round(item.param1)) == CORRIDOR_SCRIPT_ID
-    )
-
-
 def _check_item(item: MissionItem, where: str, names: Mapping[str, str], *, is_home: bool) -> None:
     """Raise MissionError if ``item`` cannot be part of a mission we plan on."""
     if not 0 <= item.command <= 65535:
@@ -249,15 +241,8 @@ def _check_item(item: MissionItem, where: str, names: Mapping[str, str], *, is_h
         value = getattr(item, key)
         if math.isinf(value):
             raise MissionError(f"{where}: {names[key]} {value!r} is not a finite number")
-    if _is_corridor_item(item):
-        if not (math.isfinite(item.param2) and item.param2 > 0):
-            raise MissionError(
-                f"{where}: {names['param2']} (corridor width) must be > 0 m, got {item.param2!r}"
-            )
-        if not (math.isfinite(item.param3) and item.param3 >= 0):
-            raise MissionError(
-                f"{where}: {names['param3']} (speed limit) must be >= 0 m/s, got {item.param3!r}"
-            )
+    if is_corridor_item(item):
+        check_corridor_item(item, where, names["param2"], names["param3"])
     on_route = is_home or item.command == MAV_CMD_NAV_WAYPOINT
     what = "home" if is_home else f"command {item.command}"
     if on_route and not item.is_global:

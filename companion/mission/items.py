@@ -44,6 +44,8 @@ __all__ = [
     "MissionError",
     "geo_route_from_local",
     "local_from_geo_route",
+    "is_corridor_item",
+    "check_corridor_item",
 ]
 
 CORRIDOR_SCRIPT_ID = 9110
@@ -149,6 +151,31 @@ class GeoRoute:
     item_seqs: tuple[int, ...]
 
 
+def is_corridor_item(item: MissionItem) -> bool:
+    """A width item: ``MAV_CMD_DO_SEND_SCRIPT_MESSAGE`` with ``param1`` the corridor id
+    (a NaN ``param1``, QGC's null, is no corridor item)."""
+    return (
+        item.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE
+        and math.isfinite(item.param1)
+        and int(round(item.param1)) == CORRIDOR_SCRIPT_ID
+    )
+
+
+def check_corridor_item(
+    item: MissionItem, where: str, width_name: str = "param2", limit_name: str = "param3"
+) -> None:
+    """Raise :class:`MissionError` unless a width item's width is > 0 m and its speed limit
+    >= 0 m/s; ``where`` and the field names say where (``item 3``, ``line 4``)."""
+    if not (math.isfinite(item.param2) and item.param2 > 0):
+        raise MissionError(
+            f"{where}: {width_name} (corridor width) must be > 0 m, got {item.param2!r}"
+        )
+    if not (math.isfinite(item.param3) and item.param3 >= 0):
+        raise MissionError(
+            f"{where}: {limit_name} (speed limit) must be >= 0 m/s, got {item.param3!r}"
+        )
+
+
 def _width_item(seq: int, width_m: float, speed_limit_m_s: float = 0.0) -> MissionItem:
     return MissionItem(
         seq=seq,
@@ -203,19 +230,8 @@ def route_from_items(items: list[MissionItem], default_width_m: float) -> GeoRou
             lat.append(it.x_lat_deg)
             lon.append(it.y_lon_deg)
             seqs.append(it.seq)
-        elif (
-            it.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE
-            and math.isfinite(it.param1)  # a NaN param1 (QGC's null) is no corridor item
-            and int(round(it.param1)) == CORRIDOR_SCRIPT_ID
-        ):
-            if not (math.isfinite(it.param2) and it.param2 > 0):
-                raise MissionError(
-                    f"item {it.seq}: corridor width (param2) must be > 0 m, got {it.param2!r}"
-                )
-            if not (math.isfinite(it.param3) and it.param3 >= 0):
-                raise MissionError(
-                    f"item {it.seq}: speed limit (param3) must be >= 0 m/s, got {it.param3!r}"
-                )
+        elif is_corridor_item(it):
+            check_corridor_item(it, f"item {it.seq}")
             width, limit = float(it.param2), float(it.param3)
             # A width item applies from the leg that begins at the last waypoint.
     return GeoRoute(tuple(lat), tuple(lon), tuple(widths), tuple(limits), tuple(seqs))

@@ -39,7 +39,6 @@ import numpy as np
 
 from companion.app import Companion
 from companion.config import Config
-from companion.link.codec import Codec
 from companion.link.record import (
     LOCKSTEP_EPOCH_US,
     ReplayTransport,
@@ -120,14 +119,12 @@ def infer_instants_us(records: list[TlogRecord], period_us: int, *, ours: bool) 
 
 def _setpoints(frames: list[tuple[int, bytes]], component_id: int) -> dict[int, list]:
     """(speed m/s, ENU yaw rate rad/s) of the SET_POSITION_TARGET_LOCAL_NED frames, by time."""
-    codec = Codec(0, 0)
     out: dict[int, list] = {}
-    for t_us, frame in frames:
-        for msg in codec.decode(frame, end_of_datagram=True):
-            if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and (
-                msg.get_srcComponent() == component_id
-            ):
-                out.setdefault(t_us, []).append((float(msg.vx), -float(msg.yaw_rate)))
+    for t_us, msg in iter_frames(TlogRecord(t, f) for t, f in frames):
+        if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and (
+            msg.get_srcComponent() == component_id
+        ):
+            out.setdefault(t_us, []).append((float(msg.vx), -float(msg.yaw_rate)))
     return out
 
 
@@ -159,6 +156,8 @@ def replay(
     records = read_tlog(tlog)
     if not records:
         raise ReplayError(f"{tlog}: no MAVLink records")
+    first_us = min(r.t_us for r in records)
+    last_us = max(r.t_us for r in records)
     rec = None
     if decisions is not None:
         from companion.records.decisions import read_decisions
@@ -182,11 +181,10 @@ def replay(
     if rec is None:
         engage = True
         period_us = round(1e6 / config.loop.rate_hz)
-        first = min(r.t_us for r in records)
         tb = (
             TimeBase.lockstep()
-            if 0 <= first - LOCKSTEP_EPOCH_US < _DAY_US
-            else TimeBase(first, 0.0)
+            if 0 <= first_us - LOCKSTEP_EPOCH_US < _DAY_US
+            else TimeBase(first_us, 0.0)
         )
         instants_s = [tb.seconds(u) for u in infer_instants_us(records, period_us, ours=bool(ours))]
         start_s = 0.0  # simulated t = 0, or the first record
@@ -260,7 +258,7 @@ def replay(
                         "replayed": [d.backend, d.speed_m_s, d.yaw_rate_rad_s, d.stop_reason],
                     }  # fmt: skip
 
-    duration_s = (max(r.t_us for r in records) - min(r.t_us for r in records)) / 1e6
+    duration_s = (last_us - first_us) / 1e6
     drove: dict[str, int] = {}
     for _, d, engaged in decided:
         if engaged:
@@ -294,7 +292,7 @@ def replay(
         "faults": dict(app.faults),
         "mission_loaded": app.route is not None,
     }
-    t0_s = tb.seconds(min(r.t_us for r in records))
+    t0_s = tb.seconds(first_us)
     trace = _driven_track(inbound, app, tb, t0_s)
     route = app.route
     scene = ReplayScene(

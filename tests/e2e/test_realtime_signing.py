@@ -17,15 +17,16 @@ About 20 s of wall time.
 
 import json
 import math
-import socket
 import sys
 import time
 from pathlib import Path
 
-from companion.link.codec import Codec, mavlink
+from companion.link.codec import mavlink
 
 sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).parents[1] / "sitl"))
 from _e2e_helpers import SCENARIOS  # noqa: E402
+from _sitl_helpers import UdpPeer, command_long  # noqa: E402
 
 M = mavlink
 SCENARIO = SCENARIOS / "paper-fig13.toml"
@@ -33,53 +34,29 @@ PASSPHRASE = "realtime signing test passphrase"
 RUN_S = 17.0  # simulated = wall seconds the simulator runs
 
 
-class Attacker:
-    """A UDP socket without the key: sends everything hostile, reads what comes back."""
-
-    def __init__(self, port: int):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setblocking(False)
-        self.addr = ("127.0.0.1", port)
-        self.codec = Codec(255, 190)
-        self.mav = self.codec.mav
-        self.heard: list = []
-
-    def send(self, msg) -> None:
-        self.sock.sendto(self.codec.encode(msg), self.addr)
-
-    def cmd(self, command: int, *params: float) -> None:
-        p = list(params) + [0.0] * (7 - len(params))
-        self.send(self.mav.command_long_encode(1, 1, command, 0, *p))
-
-    def attack(self, vx: float) -> None:
-        mav = self.mav
-        self.send(mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
-        self.cmd(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if vx > 0 else 0.0, 21196.0)
-        self.cmd(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4 if vx < 0 else 15)
-        self.send(mav.set_mode_encode(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 10))
-        self.send(
-            mav.set_position_target_local_ned_encode(
-                0, 1, 1, M.MAV_FRAME_LOCAL_NED, 1511, 0, 0, 0, vx, 0, 0, 0, 0, 0, 0, 0.5
-            )
+def attack(peer: UdpPeer, vx: float) -> None:
+    """Send, without the key, everything hostile: arm or disarm, mode changes, a setpoint of
+    ``vx`` m/s, a mission upload and clear, a parameter write."""
+    mav = peer.mav
+    peer.send(mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+    command_long(peer, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if vx > 0 else 0.0, 21196.0)
+    command_long(
+        peer, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4 if vx < 0 else 15
+    )
+    peer.send(mav.set_mode_encode(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 10))
+    peer.send(
+        mav.set_position_target_local_ned_encode(
+            0, 1, 1, M.MAV_FRAME_LOCAL_NED, 1511, 0, 0, 0, vx, 0, 0, 0, 0, 0, 0, 0.5
         )
-        self.send(mav.mission_count_encode(1, 1, 2, 0))
-        self.send(mav.mission_item_int_encode(1, 1, 0, 0, 16, 0, 1, 0, 0, 0, 0, 1, 1, 0, 0))
-        self.send(mav.mission_clear_all_encode(1, 1, 0))
-        self.send(mav.param_set_encode(1, 1, b"WP_SPEED", 0.5, M.MAV_PARAM_TYPE_REAL32))
+    )
+    peer.send(mav.mission_count_encode(1, 1, 2, 0))
+    peer.send(mav.mission_item_int_encode(1, 1, 0, 0, 16, 0, 1, 0, 0, 0, 0, 1, 1, 0, 0))
+    peer.send(mav.mission_clear_all_encode(1, 1, 0))
+    peer.send(mav.param_set_encode(1, 1, b"WP_SPEED", 0.5, M.MAV_PARAM_TYPE_REAL32))
 
-    def read(self) -> None:
-        while True:
-            try:
-                data = self.sock.recv(65536)
-            except BlockingIOError:
-                return
-            self.heard += self.codec.decode(data, end_of_datagram=True)
 
-    def of(self, kind: str) -> list:
-        return [m for m in self.heard if m.get_type() == kind]
-
-    def close(self) -> None:
-        self.sock.close()
+def heard(peer: UdpPeer, kind: str) -> list:
+    return [m for m in peer.received if m.get_type() == kind]
 
 
 def test_signed_companion_drives_and_an_unsigned_attacker_on_its_port_is_ignored(
@@ -116,26 +93,26 @@ def test_signed_companion_drives_and_an_unsigned_attacker_on_its_port_is_ignored
     assert "signing on" in sitl.all_output() and PASSPHRASE not in sitl.all_output()
 
     # 1. the attacker alone on the companion port (it now receives the telemetry)
-    attacker = Attacker(sitl.port("companion"))
+    attacker = UdpPeer(f"udpout:127.0.0.1:{sitl.port('companion')}")
     try:
         deadline = time.monotonic() + 3.0
         while time.monotonic() < deadline:
-            attacker.attack(3.0)
-            attacker.read()
+            attack(attacker, 3.0)
+            attacker.poll()
             time.sleep(0.05)
         attacker.send(attacker.mav.mission_request_list_encode(1, 1, 0))  # read-only: answered
         time.sleep(0.5)
-        attacker.read()
+        attacker.poll()
     finally:
         attacker.close()
-    beats = attacker.of("HEARTBEAT")
+    beats = heard(attacker, "HEARTBEAT")
     assert beats, "no telemetry reached the attacker"
     assert all(b.custom_mode != 15 for b in beats)  # never GUIDED
     assert not any(b.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED for b in beats)
-    fixes = attacker.of("GLOBAL_POSITION_INT")
+    fixes = heard(attacker, "GLOBAL_POSITION_INT")
     assert fixes and all(math.hypot(p.vx, p.vy) < 100 for p in fixes)  # < 1 m/s: speed noise
-    assert not attacker.of("COMMAND_ACK") and not attacker.of("MISSION_REQUEST")
-    (count,) = attacker.of("MISSION_COUNT")[-1:]
+    assert not heard(attacker, "COMMAND_ACK") and not heard(attacker, "MISSION_REQUEST")
+    (count,) = heard(attacker, "MISSION_COUNT")[-1:]
     mission_id = count.opaque_id
     assert count.count == 5  # home + the 4 stored waypoints
 
@@ -155,10 +132,10 @@ def test_signed_companion_drives_and_an_unsigned_attacker_on_its_port_is_ignored
         ],
     )
     companion.wait_output(r"engaged: armed and GUIDED, driving", 30)
-    gcs = Attacker(sitl.port("gcs"))
+    gcs = UdpPeer(f"udpout:127.0.0.1:{sitl.port('gcs')}")
     try:
         while sitl.proc.poll() is None:
-            gcs.attack(-2.0)  # disarm, HOLD, reverse
+            attack(gcs, -2.0)  # disarm, HOLD, reverse
             time.sleep(0.05)
     finally:
         gcs.close()

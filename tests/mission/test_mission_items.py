@@ -1,6 +1,7 @@
 """Mission items <-> routes, and where a leg's corridor width lives."""
 
 import math
+import re
 
 import pytest
 
@@ -55,9 +56,9 @@ def test_default_width_where_no_item_covers_a_leg():
 @pytest.mark.parametrize(
     ("bad", "words"),
     [
-        (dict(param2=-1.0), "item 2: corridor width"),
-        (dict(param2=math.nan), "item 2: corridor width"),
-        (dict(param3=-3.0), "item 2: speed limit"),
+        (dict(param2=-1.0), "item 2: param2 (corridor width) must be > 0 m"),
+        (dict(param2=math.nan), "item 2: param2 (corridor width) must be > 0 m"),
+        (dict(param3=-3.0), "item 2: param3 (speed limit) must be >= 0 m/s"),
     ],
 )
 def test_bad_width_items_are_named(bad, words):
@@ -65,7 +66,7 @@ def test_bad_width_items_are_named(bad, words):
     wp1 = MissionItem(seq=1, command=16, x_lat_deg=37.001, y_lon_deg=-122.0)
     fields = dict(seq=2, command=217, frame=2, param1=float(CORRIDOR_SCRIPT_ID), param2=8.0)
     fields.update(bad)
-    with pytest.raises(MissionError, match=words):
+    with pytest.raises(MissionError, match=re.escape(words)):
         route_from_items([home, wp1, MissionItem(**fields)], 10.0)
 
 
