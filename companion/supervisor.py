@@ -304,6 +304,9 @@ class StaticPlannerBackend:
         self._replan_request: str | None = None
         self._planned_track_ids: frozenset[int] = frozenset()
         self._stopping = False
+        # a stop for "no feasible path": until a plan is adopted the speed never rises,
+        # whichever backend drove in between and whether or not a step is capped
+        self._failure_stop = False
         self._held = False  # at rest, held by the free distance ahead
         self._next_try_s = -math.inf
         self._rows_of: tuple = (None, np.zeros((0, 3)))  # (circles, their rows)
@@ -326,6 +329,7 @@ class StaticPlannerBackend:
         self._last_attempt_s = -math.inf
         self._failed_obstacles = None
         self._stopping = False
+        self._failure_stop = False
         self._next_try_s = -math.inf
         self._replan_request = None  # asked for on the route before
 
@@ -573,8 +577,13 @@ class StaticPlannerBackend:
                 "the path ahead is not known free "
                 f"({max(free_m, 0.0):.1f} m, stopping takes {stopping_distance_m(v_now, at, lag):.1f} m)"
             )
+            self._failure_stop = failure is not None
             return self.brake(view, why, alarm=failure is not None)
-        hold = self._stopping and capped and not replanned
+        if failure is None:
+            self._failure_stop = False
+        elif capped:
+            self._failure_stop = True  # the failure is what slows it down: a stop begins
+        hold = (self._stopping and capped or self._failure_stop) and not replanned
         if hold:
             # a stop in progress: the speed follows the stoppable curve down, never back up
             speed = min(speed, self._speed_cmd)
@@ -583,7 +592,7 @@ class StaticPlannerBackend:
         stop_reason = warning = None
         if failure is not None:
             text = f"{failure}; keeping the current path (clear for {min(free_m, 1e4):.0f} m)"
-            if capped:
+            if capped or self._failure_stop:
                 stop_reason = text  # the failure is what slows it down
             else:
                 warning = text
@@ -873,6 +882,7 @@ class StaticPlannerBackend:
             self._replan_request = None  # a plan from the current state answers it
             self._failed_obstacles = None
             self._stopping = False
+            self._failure_stop = False
             return True
         # keep the current path: _drive follows it while it can still stop before
         # anything not known free, and brakes along it (or on a braking arc) when not

@@ -37,6 +37,7 @@ import logging
 import math
 
 import numpy as np
+from shapely.geometry.polygon import orient
 
 from companion.avoid.manoeuvre import (
     VODecision,
@@ -359,6 +360,7 @@ class VOBackend:
             circles_m=circles,
             edges_m=self._edges_near(est.x_m, est.y_m),
             edge_offset_m=max(self._edge_offset_m() - lag_m, 0.0),
+            edges_inside_left=True,
         )
         attractor, desired = self._targets(view)
         pose = Pose(est.x_m, est.y_m, est.heading_rad, max(est.speed_m_s, 0.0))
@@ -415,8 +417,11 @@ class VOBackend:
             return np.zeros((0, 2, 2))
         region = checker.region
         if self._edges_key is not region:
-            rings = [np.asarray(region.exterior.coords, float)]
-            rings += [np.asarray(r.coords, float) for r in region.interiors]
+            # the corridor to the left of every edge (exterior counter-clockwise, holes
+            # clockwise): a vehicle past an edge is outside, and must head back in
+            ring_of = orient(region, sign=1.0)
+            rings = [np.asarray(ring_of.exterior.coords, float)]
+            rings += [np.asarray(r.coords, float) for r in ring_of.interiors]
             segs = [np.stack([r[:-1], r[1:]], axis=1) for r in rings if r.shape[0] > 1]
             self._edges = np.concatenate(segs, axis=0) if segs else np.zeros((0, 2, 2))
             self._edges_key = region

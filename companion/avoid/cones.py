@@ -173,7 +173,9 @@ def velocity_obstacles(
     )
 
 
-def edge_hit_times(position_m, velocities_m_s, edges_m, clearance_m) -> np.ndarray:
+def edge_hit_times(
+    position_m, velocities_m_s, edges_m, clearance_m, *, inside_left: bool = False
+) -> np.ndarray:
     """First time the straight motion A + v t comes within ``clearance_m`` of each edge.
 
     An edge grown by ``clearance_m`` is a capsule, the convex hull of the discs at its
@@ -192,6 +194,11 @@ def edge_hit_times(position_m, velocities_m_s, edges_m, clearance_m) -> np.ndarr
     clearance_m : float or (C, E) array
         Distance the body's centre must keep from each edge, m (it may depend on the
         candidate's heading: a body is narrower along a wall than across it).
+    inside_left : bool
+        The edges bound a region that lies to the left of each (a polygon's exterior
+        counter-clockwise, its holes clockwise). Then a centre already past an edge's
+        line, beside it, is outside the region: every motion that does not head back
+        in is 0 (the motion away would otherwise never come within the clearance).
 
     Returns
     -------
@@ -239,4 +246,8 @@ def edge_hit_times(position_m, velocities_m_s, edges_m, clearance_m) -> np.ndarr
             t = (-dw - np.sqrt(np.maximum(disc, 0.0))) / ww
             ends.append(np.where(hit, np.maximum(t, 0.0), np.inf))
     t_first = np.minimum(t_line, np.minimum(ends[0], ends[1]))
-    return np.where(within, np.where(closing, 0.0, np.inf), t_first)
+    out = np.where(within, np.where(closing, 0.0, np.inf), t_first)
+    if inside_left:
+        beyond = (s0 < 0.0) & (q0 >= 0.0) & (q0 <= length)  # (E,)
+        out = np.where(beyond[None, :], np.where(vn > 0.0, np.inf, 0.0), out)
+    return out

@@ -180,6 +180,23 @@ def _through_the_cone(
     return (c_now * remembered >= 0) & (c_cand * remembered < 0) & (closing * memory_s > gap)
 
 
+def _outward_speed(a, v, edges_m) -> np.ndarray:
+    """(C,) how fast each velocity heads further out past the edges the vehicle is beyond,
+    m/s: the edges bound a region to their left, and beyond one means right of its line,
+    beside it (0 for every velocity when the vehicle is past none)."""
+    p0 = edges_m[:, 0, :]
+    seg = edges_m[:, 1, :] - p0
+    length = np.maximum(np.hypot(seg[:, 0], seg[:, 1]), 1e-12)
+    ux, uy = seg[:, 0] / length, seg[:, 1] / length
+    rx, ry = a[0] - p0[:, 0], a[1] - p0[:, 1]
+    along = rx * ux + ry * uy
+    beyond = (ux * ry - uy * rx < 0.0) & (along >= 0.0) & (along <= length)  # (E,)
+    if not beyond.any():
+        return np.zeros(v.shape[0])
+    inward = v[:, 0:1] * -uy[None, beyond] + v[:, 1:2] * ux[None, beyond]  # (C, E')
+    return np.maximum(-inward, 0.0).max(axis=1)
+
+
 def _previous_sides(previous: VODecision | None, ids: np.ndarray) -> np.ndarray:
     """The side remembered for each current track id (0 if none)."""
     out = np.zeros(ids.shape[0], np.int8)
@@ -301,7 +318,9 @@ def choose_velocity(
             - scene.edge_offset_m,
             0.0,
         )
-        te = edge_hit_times(a, v, edges, need + p.safety_margin_m)
+        te = edge_hit_times(
+            a, v, edges, need + p.safety_margin_m, inside_left=scene.edges_inside_left
+        )
         blocked |= (te <= t_stop[:, None]).any(axis=1)
         # turning on the spot must not swing a corner onto an edge (into its margin is
         # allowed: a vehicle stopped in the margin facing a wall must be able to turn away)
@@ -314,6 +333,12 @@ def choose_velocity(
         with np.errstate(divide="ignore"):
             je = np.where(te <= horizon, horizon / np.maximum(te, dt) - 1.0, 0.0)
         cost = cost + p.weight_corridor * je.sum(axis=1)
+        if scene.edges_inside_left:
+            # past an edge (outside the corridor) every velocity that does not head back
+            # in is blocked alike: the more it heads out, the more it costs, so that a
+            # vehicle braking out there turns back in
+            out_speed = _outward_speed(a, v, edges)
+            cost = cost + p.weight_corridor * (horizon / dt) * out_speed / v_max
         ttc = np.minimum(ttc, te.min(axis=1))
 
     # -- attraction and deviation

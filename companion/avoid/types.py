@@ -163,11 +163,16 @@ class StaticScene:
         width plus its margin), that amount. The body must keep
         ``max(half_extent(heading) - edge_offset_m, 0)`` (plus the safety margin in normal
         driving) between its centre and each edge.
+    edges_inside_left : bool
+        The corridor lies to the left of each edge (its polygon's exterior counter-clockwise,
+        holes clockwise): a centre past an edge is then known to be outside, and only
+        velocities that head back in are admitted (see :func:`.cones.edge_hit_times`).
     """
 
     circles_m: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
     edges_m: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2, 2)))
     edge_offset_m: float = 0.0
+    edges_inside_left: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "circles_m", frozen_array(np.reshape(self.circles_m, (-1, 3))))

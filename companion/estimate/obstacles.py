@@ -61,6 +61,13 @@ updates in a row with estimated speed above ``moving_speed_m_s`` and above
 ``moving_sigma_factor`` standard deviations of its own estimate; it turns back
 after as many updates below ``stationary_speed_m_s`` (hysteresis), and never
 sooner than ``moving_min_dwell_s`` after its last switch (a minimum dwell).
+Two more conditions keep the pieces of a wall static. A wall of posts is one
+cluster cut into pieces (see the splitting above) whose fits slide along its face
+as the view changes, so a piece has a speed: a track whose cluster is such a
+piece (``ClusterFit.piece``) does not turn moving. And a static track turns
+moving only once it has left free the point where it was static (its *anchor*:
+where it was first seen, or last turned static): no ray towards that point may
+return in front of it from anything but the track itself.
 
 Expiry: a track is *expected in view* at a scan when its centre is within the
 range window and the sector of the rays, and the ray nearest its bearing did
@@ -148,7 +155,7 @@ class ObstacleMapParams:
         unit="m",
         gt=0,
     )
-    max_split_rounds: int = param(2, doc="rounds of splitting per scan", ge=0, le=10)
+    max_split_rounds: int = param(6, doc="rounds of splitting per scan", ge=0, le=10)
     refit_max_points: int = param(
         4,
         doc="a partial cluster of at most this many returns is refitted with its track's radius",
@@ -258,6 +265,8 @@ class ClusterFit:
     hidden_return_m : the most any return lies behind the point where its ray
         first meets the circle, m (about 0 when every return is on the near
         side; a large value means the circle would hide that return)
+    piece : cut from a larger cluster that strayed from its circle (a piece of a
+        wall, or of two objects joined)
     """
 
     center_m: np.ndarray
@@ -270,6 +279,7 @@ class ClusterFit:
     partial: bool
     rms_residual_m: float
     hidden_return_m: float = 0.0
+    piece: bool = False
 
     @property
     def circle(self) -> Circle:
@@ -433,6 +443,7 @@ def _fit_scan(points: ScanPoints, params: ObstacleMapParams, guess=None):
     rng = np.asarray(points.range_m)
     n_rays = points.n_rays
     step = abs(points.step_rad)
+    original, n_whole = list(clusters), len(clusters)
     for _ in range(params.max_split_rounds):
         bad = [k for k, f in enumerate(fits) if _joined(f, rng, n_rays, step, params)]
         if not bad:
@@ -452,6 +463,12 @@ def _fit_scan(points: ScanPoints, params: ObstacleMapParams, guess=None):
         pairs.sort(key=lambda cf: cf[0][0])
         clusters = [c for c, _ in pairs]
         fits = [f for _, f in pairs]
+    if len(clusters) > n_whole:
+        whole = set(original)
+        fits = [
+            f if c in whole else dataclasses.replace(f, piece=True)
+            for c, f in zip(clusters, fits, strict=True)
+        ]
     return fits, seconds
 
 
@@ -782,6 +799,9 @@ class _Track:
     switch_count: int = 0
     switched_s: float = -math.inf  # time of the last static/moving switch
     moving_since_s: float | None = None  # first time it turned moving
+    # (x, y) where it was static (first seen, or last turned static), m: it
+    # turns moving only once the scan sees through that point (see _vacated)
+    anchor_m: tuple[float, float] | None = None
     unseen_in_view_s: float = 0.0
     last_in_view_s: float | None = None
     slot: int = -1  # row in the map's arrays
@@ -1032,7 +1052,7 @@ class ObstacleMap:
                 # fitted so already, in the scan's batch, when the track was guessed right
                 second = seconds.get((f.first_ray, f.last_ray, self._slot_track[s].track_id))
                 if second is not None:
-                    fits[j] = second
+                    fits[j] = dataclasses.replace(second, piece=f.piece) if f.piece else second
                 else:
                     redo.append((s, j))
         if seconds or redo:
@@ -1049,7 +1069,7 @@ class ObstacleMap:
                 ),
             )
             for (_, j), f in zip(redo, refits, strict=True):
-                fits[j] = dataclasses.replace(f, partial=True)
+                fits[j] = dataclasses.replace(f, partial=True, piece=fits[j].piece)
             self.last_fits = tuple(fits)
         if seconds or redo:
             R = self._measurement_covs(fits, o, pos_sigma, heading_sigma)
@@ -1059,7 +1079,7 @@ class ObstacleMap:
         # scan should have seen counts towards its in-view time-out.
         touched: list[_Track] = []
         if assigned:
-            touched = self._correct(cand[rows], xp[rows], Pp[rows], fits, assigned, R, t)
+            touched = self._correct(cand[rows], xp[rows], Pp[rows], fits, assigned, R, t, points)
         if assigned:
             unseen_mask = self._alive.copy()
             unseen_mask[list(assigned)] = False
@@ -1209,6 +1229,7 @@ class ObstacleMap:
             first_seen_s=t,
             last_seen_s=t,
             last_in_view_s=t,
+            anchor_m=(float(f.center_m[0]), float(f.center_m[1])),
         )
         self._next_id += 1
         return tr
@@ -1244,6 +1265,7 @@ class ObstacleMap:
         assigned: dict[int, int],
         R: np.ndarray,
         t: float,
+        points: ScanPoints,
     ) -> list[_Track]:
         """Kalman update of the tracks in ``slots`` (predicted to ``t``: ``x``, ``P``) with
         their clusters' centres, their radius filters and their moving flags; all at once."""
@@ -1289,6 +1311,15 @@ class ObstacleMap:
         count = np.where(wants, np.array([tr.switch_count for tr in trs]) + 1, 0)
         dwelt = np.array([t - tr.switched_s >= p.moving_min_dwell_s for tr in trs], bool)
         flip = (count >= p.moving_confirm_updates) & dwelt
+        if (flip & ~moving).any():
+            # a wall of posts is one cluster cut into pieces whose fits slide along its
+            # face as the view changes: such a piece has a speed, but it is a piece, and
+            # the rest of the wall still fills where it was; a mover is neither
+            k = np.flatnonzero(flip & ~moving)
+            flip[k] = False
+            k = k[[not fits[js[i]].piece for i in k.tolist()]]
+            if k.size:
+                flip[k] = self._vacated([trs[i] for i in k.tolist()], x[k, :2], rad[k], points)
         moving = moving ^ flip
         count[flip] = 0
         # Back into the tracks and the arrays.
@@ -1302,6 +1333,8 @@ class ObstacleMap:
                 tr.switched_s = t
                 if m_i and tr.moving_since_s is None:
                     tr.moving_since_s = t
+                if not m_i:
+                    tr.anchor_m = (float(x[i, 0]), float(x[i, 1]))
             tr.radius_m, tr.radius_var, tr.is_moving, tr.switch_count = r_i, rv_i, m_i, c_i
             tr.last_seen_s = tr.last_in_view_s = t
             tr.n_hits += 1
@@ -1321,6 +1354,40 @@ class ObstacleMap:
         cy = self._x[:, 1] + self._x[:, 3] * dt
         gap = np.hypot(f.center_m[0] - cx, f.center_m[1] - cy)
         return bool(np.any(alive & (gap < self._rad)))
+
+    def _vacated(
+        self, trs: list[_Track], centers: np.ndarray, radii: np.ndarray, points: ScanPoints
+    ) -> np.ndarray:
+        """Has each track left the point where it was static (its anchor) free?
+
+        False when a ray towards the anchor returns in front of it from something other
+        than the track itself where it is now (within its radius plus
+        ``occlusion_margin_m``): something else still fills or hides that point, as the
+        rest of a wall does where a sliding piece of it was fitted. True otherwise: the
+        rays reach beyond the anchor, meet only the track, or say nothing of it (out of
+        the sector, or blind); then the speed test alone decides.
+        """
+        out = np.ones(len(trs), bool)
+        if points.n_rays == 0:
+            return out
+        o = np.asarray(points.origin_m, float)
+        ang = np.asarray(points.ray_angle_rad)
+        rng = np.where(np.asarray(points.valid), np.asarray(points.range_m), np.inf)
+        usable = np.ones(ang.shape[0], bool) if points.blind is None else ~np.asarray(points.blind)
+        step = abs(points.step_rad)
+        pts = np.asarray(points.points_m)
+        for i, tr in enumerate(trs):
+            if tr.anchor_m is None:
+                continue
+            ax, ay = tr.anchor_m[0] - o[0], tr.anchor_m[1] - o[1]
+            d = math.hypot(ax, ay)
+            diff = np.abs((ang - math.atan2(ay, ax) + math.pi) % (2.0 * math.pi) - math.pi)
+            near = usable & (diff <= max(step, math.atan2(0.25, d))) & (rng <= d)
+            if near.any():
+                # a return in front of it that is not the track itself, where it is now
+                own = np.hypot(pts[near, 0] - centers[i, 0], pts[near, 1] - centers[i, 1])
+                out[i] = not bool(np.any(own > radii[i] + self.params.occlusion_margin_m))
+        return out
 
     def _expected_in_view(self, slots: np.ndarray, points: ScanPoints) -> np.ndarray:
         """Which of the tracks in ``slots`` the scan should have seen (see the module

@@ -143,3 +143,21 @@ def test_edge_within_clearance_closing_is_now_leaving_is_never():
     a = (0.0, 4.5)  # 0.5 m from the wall, clearance 1
     t = edge_hit_times(a, [(0.0, 1.0), (0.0, -1.0), (1.0, 0.0)], WALL, 1.0)[:, 0]
     assert t[0] == 0.0 and t[1] == math.inf and t[2] == math.inf
+
+
+def test_past_an_edge_of_a_region_on_its_left_only_heading_back_in_is_free():
+    # WALL runs east along y = 5; with the region on its left (y > 5), a centre at y = 4.8
+    # is 0.2 m outside it. Unsigned, moving further out (south) or along it never comes
+    # within the clearance; knowing the inside, both are 0 and only heading in is free.
+    a = (0.0, 4.8)
+    v = [(0.0, -1.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)]
+    plain = edge_hit_times(a, v, WALL, 1.0)[:, 0]
+    signed = edge_hit_times(a, v, WALL, 1.0, inside_left=True)[:, 0]
+    assert list(plain) == [math.inf, math.inf, 0.0, 0.0]  # (closing on the segment)
+    assert list(signed) == [0.0, 0.0, math.inf, math.inf]
+    # far outside too (3 m past it, beyond the clearance)
+    far = edge_hit_times((0.0, 2.0), [(0.0, -1.0), (0.0, 1.0)], WALL, 1.0, inside_left=True)
+    assert list(far[:, 0]) == [0.0, math.inf]
+    # inside the region nothing changes
+    inside = edge_hit_times((0.0, 7.0), v, WALL, 1.0, inside_left=True)[:, 0]
+    np.testing.assert_array_equal(inside, edge_hit_times((0.0, 7.0), v, WALL, 1.0)[:, 0])

@@ -250,3 +250,21 @@ def test_vehicle_model_from_spec():
     v = VehicleModel.from_spec(VehicleSpec(width_m=2.0, length_m=3.0, max_yaw_rate_rad_s=1.2))
     assert (v.length_m, v.width_m, v.max_yaw_rate_rad_s) == (3.0, 2.0, 1.2)
     assert v.body_radius_m == pytest.approx(0.5 * math.hypot(2.0, 3.0))  # 1.80 m
+
+
+def test_outside_the_corridor_it_turns_back_in_never_further_out():
+    # The corridor lies north of y = 0 (on the left of the edge, which runs east). The
+    # vehicle is 0.5 m outside it, at 3 m/s heading 0.3 rad further out. Told which side is
+    # inside, it blocks every velocity that does not head back in, brakes, and turns back
+    # in (left), even with the static plan's velocity pointing out; told nothing, the edge
+    # is behind it and it would drive on out.
+    edge = np.array([[[-50.0, 0.0], [150.0, 0.0]]])
+    pose = Pose(0.0, -0.5, -0.3, 3.0)
+    out = (2.0, -2.0)
+    scene = StaticScene(edges_m=edge, edges_inside_left=True)
+    d = decide(pose, MovingTracks.empty(), scene=scene, desired=out)
+    inward = np.sin(d.grid.headings_rad) * d.grid.speeds_m_s[:, None] > 0.0
+    np.testing.assert_array_equal(d.blocked, ~inward)
+    assert d.yaw_rate_rad_s > 0.0  # turning back in
+    blind = decide(pose, MovingTracks.empty(), scene=StaticScene(edges_m=edge), desired=out)
+    assert not blind.blocked.all() and blind.velocity_m_s[1] < 0.0  # on out

@@ -68,6 +68,49 @@ def test_a_kept_path_is_driven_at_a_speed_that_stops_before_the_block():
     assert "injected planner failure" in d.stop_reason and d.alarm
 
 
+def test_a_stop_for_no_feasible_path_never_speeds_up_until_a_plan_is_adopted():
+    # Replans fail while the vehicle drives its kept path, clear at first; then an
+    # obstacle 16 m ahead caps it and a stop begins. Another backend drives a step
+    # (as the velocity-obstacle manoeuvre does), and the obstacle leaves the map (the
+    # path is no longer capped): while no plan is adopted, the speed only goes down.
+    sup, backend = make()
+    sup.set_route(ROUTE)
+    sup.step(WorldView(t_s=1.0, estimate=estimate()))
+    plan = backend._plan
+    fail_replans(backend)
+    t, x, v = 1.0, 10.0, 10.0
+
+    def drive(obstacles=()):
+        nonlocal t, x, v
+        t += 0.05
+        d = sup.step(WorldView(t_s=t, estimate=estimate(x=x, speed=v, t=t), obstacles=obstacles))
+        v = d.speed_m_s  # a vehicle that follows its command exactly
+        x += v * 0.05
+        return d
+
+    for _ in range(20):
+        d = drive()
+    assert d.stop_reason is None and v > 6.0  # the kept path is driven while clear
+    wall = (obstacle(x + 16.0, 0.0, 1.0),)
+    speeds = [v]
+    for k in range(20):
+        if k == 8:
+            t += 0.05
+            backend.note_command(t, v)  # another backend drove this step
+            continue
+        d = drive(wall if k < 8 else ())
+        speeds.append(d.speed_m_s)
+        assert "injected planner failure" in d.stop_reason and d.alarm
+    assert speeds[-1] < speeds[0] - 1.0  # it brakes
+    assert all(b <= a + 1e-9 for a, b in zip(speeds, speeds[1:], strict=False)), speeds
+    # a plan adopted (at the next retry, 1 s after the last) ends the stop: the speed
+    # rises again
+    backend._plan = plan
+    for _ in range(40):
+        d = drive()
+    assert d.stop_reason is None and backend.plan_version == 2 and v > speeds[-1] + 0.5
+
+
 def test_a_stop_on_a_curve_keeps_steering_along_the_path():
     sup, backend = make()
     sup.set_route(ROUTE)

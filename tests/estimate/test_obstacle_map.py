@@ -9,6 +9,7 @@ import pytest
 from companion.estimate.obstacles import (
     ObstacleMap,
     ObstacleMapParams,
+    _Track,
     cluster_scan,
     fit_clusters,
 )
@@ -358,3 +359,60 @@ def test_a_mover_that_stops_turns_static_after_its_dwell_and_keeps_its_moving_ti
     switches = [t for (t, f), (_, g) in zip(flags, flags[1:], strict=False) if f != g]
     assert all(b - a >= 1.5 - 1e-9 for a, b in zip(switches, switches[1:], strict=False))
     assert len(since) == 1 and min(since) <= 3.0  # the first time it turned moving
+
+
+@pytest.mark.parametrize("lateral_m", [0.0, 2.5])
+def test_a_wall_of_posts_is_never_flagged_moving(synth, lateral_m):
+    # Five 2 m posts 3.5 m apart (overlapping by 0.5 m: one wall, 18 m long) across
+    # the path, approached from 42 m at 5 m/s. The wall is one cluster cut into
+    # pieces whose fits change from scan to scan; a piece whose centre slides along
+    # the wall has a speed, but the rest of the wall still hides where it was, so
+    # no piece turns moving (each did, at up to 5 m/s, with the speed test alone).
+    rng = np.random.default_rng(41)
+    wall = [((45.0, y + lateral_m), 2.0) for y in (-7.0, -3.5, 0.0, 3.5, 7.0)]
+    m = ObstacleMap(PARAMS)
+    hits = 0
+    for k in range(70):
+        t = 0.1 * (k + 1)
+        x = 3.0 + 5.0 * t
+        scan = synth.raycast_scan(t, (x, 0.0), 0.0, wall, rng=rng)
+        m.update(scan_to_points(scan, x, 0.0, 0.0), position_sigma_m=0.05, heading_sigma_rad=0.003)
+        obs = m.obstacles(t)
+        hits += len(obs)
+        assert not any(o.is_moving for o in obs), (t, [o for o in obs if o.is_moving])
+    assert hits > 100  # the wall was seen all along
+
+
+def test_a_track_turns_moving_only_once_it_has_left_its_anchor_free(synth):
+    # A track fitted at (20, 0), radius 1, seen from the origin; where it was static
+    # (its anchor) decides whether its speed may mean motion.
+    scan = synth.raycast_scan(1.0, (0.0, 0.0), 0.0, [((20.0, 0.0), 1.0)])
+    pts = scan_to_points(scan, 0.0, 0.0, 0.0)
+    m = ObstacleMap(PARAMS)
+
+    def vacated(anchor):
+        tr = _Track(
+            track_id=1, t_s=1.0, x=np.zeros(4), P=np.eye(4), radius_m=1.0, radius_var=0.0,
+            first_seen_s=0.0, last_seen_s=1.0, anchor_m=anchor,
+        )  # fmt: skip
+        return bool(m._vacated([tr], np.array([[20.0, 0.0]]), np.array([1.0]), pts)[0])
+
+    assert vacated((20.0, 3.0))  # the rays to where it was pass beyond: it left it free
+    assert vacated((20.5, 0.3))  # the rays to it meet only the track itself, where it is
+    assert vacated((-5.0, 0.0))  # out of the sector: the scan says nothing of it
+    assert vacated(None)  # no anchor: the speed test alone decides
+    # something else in front of where it was: still filled or hidden (a wall piece)
+    scan = synth.raycast_scan(1.0, (0.0, 0.0), 0.0, [((20.0, 0.0), 1.0), ((22.0, 4.0), 1.0)])
+    pts = scan_to_points(scan, 0.0, 0.0, 0.0)
+    assert not vacated((23.0, 4.2))
+
+
+def test_the_pieces_of_a_split_cluster_are_marked(synth):
+    # Four 2 m posts 3.5 m apart (one wall) seen from 20 m: one cluster, cut into pieces;
+    # a lone post is one cluster, fitted whole.
+    wall = [((20.0, y), 2.0) for y in (-5.25, -1.75, 1.75, 5.25)]
+    for circles, pieces in ((wall, True), ([((20.0, 0.0), 2.0)], False)):
+        scan = synth.raycast_scan(0.0, (0.0, 0.0), 0.0, circles, rng=np.random.default_rng(5))
+        fits = fit_clusters(scan_to_points(scan, 0.0, 0.0, 0.0), PARAMS)
+        assert len(fits) >= (2 if pieces else 1)
+        assert all(f.piece == pieces for f in fits), fits
