@@ -660,6 +660,8 @@ class Companion:
             self.obstacle_map.restore(checkpoint)  # no half-folded scan
             raise
         self.seen.add(pts)  # after the map: a scan the map refused does not clear space
+        # where the body is, nothing static is: a track it overlaps is a mover gone by
+        self.obstacle_map.forget_under((est.x_m, est.y_m), 0.5 * self.config.vehicle.width_m)
 
     def _obstacles(self, now_s: float):
         if self.avoidance is AvoidanceMode.NONE:

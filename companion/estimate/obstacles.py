@@ -226,6 +226,14 @@ class ObstacleMapParams:
         unit="m",
         ge=0,
     )
+    body_overlap_m: float = param(
+        0.5,
+        doc="a static track, not in the latest scan, that the vehicle's body (a disc of half "
+        "its width) overlaps by more than this is dropped: nothing static can be there, the "
+        "vehicle is (a mover that stood there and left, or a misfit)",
+        unit="m",
+        gt=0,
+    )
     occlusion_margin_m: float = param(
         0.5,
         doc="a return this much nearer than a track's front means the track is hidden; also "
@@ -1168,6 +1176,30 @@ class ObstacleMap:
         self._ids[tr.slot] = tr.track_id
         self._tracks[tr.track_id] = tr
         self._sync(tr)
+
+    def forget_under(self, center_m, half_width_m: float) -> int:
+        """Drop the static tracks that the vehicle's body overlaps by more than
+        ``body_overlap_m`` and that the latest scan did not see; returns how many.
+
+        The body is a disc of ``half_width_m`` around ``center_m`` (the pose estimate).
+        A static obstacle there would have been driven into: what stood there has left
+        (a mover tracked as static while it passed) or was never there (a misfit). Such
+        a track is usually beside or behind the vehicle, out of the sensor's view, so
+        nothing else would drop it for ``out_of_view_ttl_s``; and it would hold the
+        vehicle still ("its body overlaps an obstacle") where a mover may come.
+        """
+        alive = np.flatnonzero(self._alive & ~self._moving & (self._seen < self._t_s))
+        if alive.size == 0:
+            return 0
+        c = np.asarray(center_m, float)
+        d = np.hypot(self._x[alive, 0] - c[0], self._x[alive, 1] - c[1])
+        gone = alive[d < self._rad[alive] + half_width_m - self.params.body_overlap_m]
+        for s in gone.tolist():
+            self._remove(self._slot_track[s])
+        if gone.size:
+            self._out.clear()
+            self._out_at.clear()
+        return int(gone.size)
 
     def _remove(self, tr: _Track) -> None:
         del self._tracks[tr.track_id]

@@ -416,3 +416,28 @@ def test_the_pieces_of_a_split_cluster_are_marked(synth):
         fits = fit_clusters(scan_to_points(scan, 0.0, 0.0, 0.0), PARAMS)
         assert len(fits) >= (2 if pieces else 1)
         assert all(f.piece == pieces for f in fits), fits
+
+
+def test_static_tracks_under_the_body_are_forgotten_once_out_of_the_scan(synth):
+    # Posts seen ahead at (20, 0) r 1 and (20, 6) r 1, then the vehicle "is" at (20, 0.5):
+    # its body (a disc of 1 m) overlaps the first by 1 + 1 - 0.5 = 1.5 m, more than
+    # body_overlap_m (0.5): nothing static can be there (a mover that stood there has
+    # left). The second is 5.5 m away and stays; so does the first while the latest scan
+    # still sees it, and a shallow overlap (0.4 m at 20, 1.6) is not enough.
+    m = ObstacleMap(PARAMS)
+    posts = [((20.0, 0.0), 1.0), ((20.0, 6.0), 1.0)]
+    for k in range(3):
+        scan = synth.raycast_scan(0.1 * k, (0.0, 0.0), 0.0, posts, rng=np.random.default_rng(k))
+        m.update(
+            scan_to_points(scan, 0.0, 0.0, 0.0), position_sigma_m=0.05, heading_sigma_rad=0.003
+        )
+    assert len(m.obstacles(0.2)) == 2
+    assert m.forget_under((20.0, 0.5), 1.0) == 0  # both in the latest scan
+    scan = synth.raycast_scan(0.3, (0.0, 0.0), math.pi, posts)  # looking away
+    m.update(
+        scan_to_points(scan, 0.0, 0.0, math.pi), position_sigma_m=0.05, heading_sigma_rad=0.003
+    )
+    assert m.forget_under((20.0, 1.6), 1.0) == 0  # 1 + 1 - 1.6 = 0.4 m: kept
+    assert m.forget_under((20.0, 0.5), 1.0) == 1
+    (left,) = m.obstacles(0.3)
+    assert math.dist(left.center_m, (20.0, 6.0)) < 0.3
