@@ -419,9 +419,9 @@ class VOBackend:
         if self._edges_key is not region:
             # the corridor to the left of every edge (exterior counter-clockwise, holes
             # clockwise): a vehicle past an edge is outside, and must head back in
-            ring_of = orient(region, sign=1.0)
-            rings = [np.asarray(ring_of.exterior.coords, float)]
-            rings += [np.asarray(r.coords, float) for r in ring_of.interiors]
+            ccw = orient(region, sign=1.0)
+            rings = [np.asarray(ccw.exterior.coords, float)]
+            rings += [np.asarray(r.coords, float) for r in ccw.interiors]
             segs = [np.stack([r[:-1], r[1:]], axis=1) for r in rings if r.shape[0] > 1]
             self._edges = np.concatenate(segs, axis=0) if segs else np.zeros((0, 2, 2))
             self._edges_key = region
