@@ -644,21 +644,24 @@ class Companion:
             frame=scan.frame,
         )
         pts = scan_to_points(s, est.x_m, est.y_m, est.heading_rad)
-        if pts.status is not ScanStatus.OK:
-            # malformed as a whole: dropped and counted, said in the log once per reason
-            self.link.counters["scans_dropped"] += 1
-            if pts.reason not in self._scan_reasons and len(self._scan_reasons) < 32:
-                self._scan_reasons.add(pts.reason)
-                log.warning("t=%.2f scan dropped: %s", now_s, pts.reason)
-            return
         checkpoint = self.obstacle_map.checkpoint()
         try:
-            self.obstacle_map.update(
+            upd = self.obstacle_map.update(
                 pts, position_sigma_m=est.position_sigma_m, heading_sigma_rad=est.heading_sigma_rad
             )
         except Exception:
             self.obstacle_map.restore(checkpoint)  # no half-folded scan
             raise
+        if upd.status is not ScanStatus.OK:
+            # refused by the map (malformed as a whole, a second scan stamped with the same
+            # receive time, a pose uncertainty it cannot use): counted, said in the log once
+            # per kind, and it clears no space
+            self.link.counters["scans_dropped"] += 1
+            kind = upd.reason.split(":", 1)[0]
+            if kind not in self._scan_reasons and len(self._scan_reasons) < 32:
+                self._scan_reasons.add(kind)
+                log.warning("t=%.2f scan dropped: %s", now_s, upd.reason)
+            return
         self.seen.add(pts)  # after the map: a scan the map refused does not clear space
         # where the body is, nothing static is: a track it overlaps is a mover gone by
         self.obstacle_map.forget_under((est.x_m, est.y_m), 0.5 * self.config.vehicle.width_m)

@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from companion.config import Config
+from companion.link.client import ObstacleScan
 from companion.mission.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -78,3 +79,31 @@ def test_absurd_scans_then_sane_ones_the_rover_reaches_the_goal(name):
         assert app.link.counters["scans_dropped"] >= 30, why
     else:
         assert app.link.counters["scans_dropped"] == 0, why
+
+
+def test_a_scan_the_map_refuses_clears_no_seen_space():
+    # Two scans stamped with the same receive time (a burst read in one poll): the map
+    # folds the first and refuses the second as stale. The refused one is counted and
+    # must not reach the seen space (it used to: only scans malformed as a whole were
+    # kept out of it).
+    rig = LockstepRig(SCENARIO, config=Config())
+    rig.run(7.0)
+    app = rig.app
+    assert app.filter.estimate.initialized
+    last = app.obstacle_map._t_s
+
+    def scan(t_s):
+        return ObstacleScan(
+            t_s=t_s, time_usec=0, frame=12, angle_offset_deg=-60.0, increment_deg=5.0 / 3.0,
+            min_distance_cm=20, max_distance_cm=4000, distances_cm=(3000,) * 72,
+        )  # fmt: skip
+
+    added = []
+    real_add = app.seen.add
+    app.seen.add = lambda pts: (added.append(pts.t_s), real_add(pts))
+    dropped = app.link.counters["scans_dropped"]
+    app._on_scan(last, scan(last))  # not after the map's latest scan
+    assert app.link.counters["scans_dropped"] == dropped + 1
+    assert added == []
+    app._on_scan(last + 0.01, scan(last + 0.01))  # a later one is folded, and seen
+    assert added == [pytest.approx(last + 0.01)]
