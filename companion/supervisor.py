@@ -278,6 +278,8 @@ class StaticPlannerBackend:
             max_speed_m_s=vehicle.max_speed_m_s,
             max_tangential_accel_m_s2=vehicle.max_tangential_accel_m_s2,
             max_radial_accel_m_s2=vehicle.max_radial_accel_m_s2,
+            max_yaw_rate_rad_s=vehicle.max_yaw_rate_rad_s,
+            speed_lag_s=vehicle.speed_time_constant_s,
         )
         self.route: MissionRoute | None = None
         self.result: PlanResult | None = None

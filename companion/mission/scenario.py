@@ -157,9 +157,18 @@ class VehicleSpec:
     max_radial_accel_m_s2: float = param(
         5.0, doc="v^2 |k| limit (paper ar_max)", unit="m/s^2", gt=0
     )
-    max_yaw_rate_rad_s: float = param(1.5, doc="steering limit on the yaw rate", unit="rad/s", gt=0)
+    max_yaw_rate_rad_s: float = param(
+        1.5,
+        doc="steering limit on the yaw rate; the velocity profile keeps v |k| within it",
+        unit="rad/s",
+        gt=0,
+    )
     speed_time_constant_s: float = param(
-        0.3, doc="first-order lag of speed to its demand (simulator)", unit="s", ge=0
+        0.3,
+        doc="first-order lag of speed to its demand (simulator; the velocity profile holds "
+        "its yaw-rate cap this long at top speed before a tight curve)",
+        unit="s",
+        ge=0,
     )
     steering_time_constant_s: float = param(
         0.15, doc="first-order lag of yaw rate to its demand (simulator)", unit="s", ge=0

@@ -8,6 +8,10 @@ highest allowable velocity profile on those samples
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
+
 from companion.plan.smooth import PathSamples, SmoothPath, sample_path
 from companion.plan.types import Limits, Trajectory
 from companion.plan.velocity import time_along, velocity_profile
@@ -41,9 +45,13 @@ def trajectory_from_samples(
     -------
     Trajectory
     """
+    k = samples.limit_curvature_1_m  # at a curve's end, its curvature rather than the line's
+    if math.isfinite(limits.max_yaw_rate_rad_s):
+        steer = _yaw_rate_cap(samples.s_m, k, limits)
+        v_cap_m_s = steer if v_cap_m_s is None else np.minimum(v_cap_m_s, steer)
     speed = velocity_profile(
         samples.s_m,
-        samples.limit_curvature_1_m,  # at a curve's end, its curvature rather than the line's
+        k,
         v_max=limits.max_speed_m_s,
         at_max=limits.max_tangential_accel_m_s2,
         ar_max=limits.max_radial_accel_m_s2,
@@ -60,6 +68,28 @@ def trajectory_from_samples(
         speed_m_s=speed,
         t_s=time_along(samples.s_m, speed),
     )
+
+
+def _yaw_rate_cap(s_m: np.ndarray, curvature_1_m: np.ndarray, limits: Limits) -> np.ndarray:
+    """The speed cap ``max_yaw_rate / |k|`` at each sample, held from ``speed_lag_s x v_max``
+    before each curve (the least cap over that stretch ahead), m/s (see :class:`Limits`)."""
+    with np.errstate(divide="ignore"):
+        cap = limits.max_yaw_rate_rad_s / np.abs(np.asarray(curvature_1_m, float))
+    reach = limits.speed_lag_s * limits.max_speed_m_s
+    s = np.asarray(s_m, float)
+    if reach <= 0.0 or s.size < 2:
+        return cap
+    n = s.size
+    idx = np.arange(n)
+    held = cap.copy()
+    m = 1
+    while True:  # the samples within `reach` ahead, one offset at a time
+        j = np.minimum(idx + m, n - 1)
+        within = (idx + m < n) & (s[j] - s <= reach)
+        if not within.any():
+            return held
+        held = np.where(within, np.minimum(held, cap[j]), held)
+        m += 1
 
 
 def build_trajectory(

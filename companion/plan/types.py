@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 
 import numpy as np
 
@@ -87,11 +88,23 @@ class Route:
 
 @dataclasses.dataclass(frozen=True)
 class Limits:
-    """Vehicle limits (paper eq. 2)."""
+    """Vehicle limits (paper eq. 2), and the yaw-rate limit with the speed's lag.
+
+    ``max_yaw_rate_rad_s`` caps the speed on a curve of curvature ``k`` at
+    ``max_yaw_rate_rad_s / |k|`` too (the vehicle could not steer it faster): it binds on
+    curves tighter than ``ar_max / max_yaw_rate_rad_s^2`` (2.2 m radius with 5 m/s^2 and
+    1.5 rad/s), which the paper's profile alone would ask the vehicle to take too fast. A
+    vehicle whose speed follows its command with a first-order lag ``speed_lag_s`` is
+    still slowing down a lag's travel after the command: that cap is held from
+    ``speed_lag_s x max_speed_m_s`` before the curve. ``inf`` and 0 (the defaults): the
+    paper's profile.
+    """
 
     max_speed_m_s: float
     max_tangential_accel_m_s2: float
     max_radial_accel_m_s2: float
+    max_yaw_rate_rad_s: float = math.inf
+    speed_lag_s: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)

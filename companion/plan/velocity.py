@@ -23,6 +23,10 @@ hard there. The two minima are one forward and one backward cumulative minimum:
 
     w_i = min( 2 a s_i + min_(j <= i) (W_j - 2 a s_j),  -2 a s_i + min_(j >= i) (W_j + 2 a s_j) ).
 
+The vehicle's yaw-rate limit adds ``v |k| <= max_yaw_rate`` (held a lag's travel before
+each curve; :class:`~companion.plan.types.Limits`), which
+:func:`~companion.plan.trajectory.trajectory_from_samples` passes as ``v_cap``.
+
 Times follow from the exact constant-acceleration formula on each interval,
 dt = 2 ds / (v_i + v_(i+1)), which stays finite where the speed is 0 at one end.
 """

@@ -37,7 +37,6 @@ WORLDS = sorted(p.stem for p in (SCENARIOS / "moving").glob("*.toml"))
 # companion.avoid.orbits; moving-pinch-004 when a stale hand-back replan request was
 # cleared on adopting a plan; both now guard those).
 KNOWN_COLLIDING = {
-    "moving-pinch-000",
     "moving-pinch-003",
 }
 

@@ -1,5 +1,7 @@
 """Highest allowable velocity profile: limits, closed forms, optimality, and toppra as the oracle."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -223,3 +225,41 @@ def test_a_speed_cap_over_part_of_the_path():
     assert_within_limits(s, k, v, v_max=10.0, at_max=3.0, ar_max=5.0, v0=0.0, vf=0.0)
     with pytest.raises(ValueError, match="v_cap"):
         velocity_profile(s, k, v_cap=np.ones(3), **kw)
+
+
+def test_the_yaw_rate_limit_caps_the_speed_on_tight_curves():
+    """v |k| <= max_yaw_rate. The hairpin's tightest curvature is 0.325 1/m (radius 3.08 m):
+    ar_max alone allows sqrt(5 / 0.325) = 3.92 m/s there; 1 rad/s allows 3.08 m/s (it
+    binds), 1.5 rad/s 4.62 m/s (it does not). With no yaw-rate limit (inf, the default) the
+    profile is the paper's."""
+    path = sm.smooth_path(PATHS["hairpin"])
+    samples = path.sample(0.4)
+    plain = trajectory_from_samples(samples, LIM)
+    k = np.abs(samples.limit_curvature_1_m)
+    tight = int(np.argmax(k))
+    assert k[tight] == pytest.approx(0.325, abs=1e-3)
+    assert plain.speed_m_s[tight] == pytest.approx(np.sqrt(5.0 / k[tight]))
+    for w_max, at_tight in ((1.0, 1.0 / k[tight]), (1.5, np.sqrt(5.0 / k[tight]))):
+        lim = dataclasses.replace(LIM, max_yaw_rate_rad_s=w_max)
+        v = trajectory_from_samples(samples, lim).speed_m_s
+        assert np.all(v * k <= w_max * (1 + 1e-9))
+        assert np.all(v <= plain.speed_m_s + 1e-12)
+        assert v[tight] == pytest.approx(at_tight)
+
+
+def test_the_yaw_rate_cap_is_held_from_a_lag_s_travel_before_the_curve():
+    """With a speed lag of 0.3 s and v_max 10 m/s the cap of the tightest sample holds over
+    the 0.3 x 10 = 3 m before it (a lagging vehicle is still slowing a lag's travel after its
+    command), and nowhere is the speed above the cap without the lag."""
+    path = sm.smooth_path(PATHS["hairpin"])
+    samples = path.sample(0.4)
+    s, k = samples.s_m, np.abs(samples.limit_curvature_1_m)
+    tight = int(np.argmax(k))
+    no_lag = dataclasses.replace(LIM, max_yaw_rate_rad_s=1.0)
+    lag = dataclasses.replace(no_lag, speed_lag_s=0.3)
+    v0 = trajectory_from_samples(samples, no_lag).speed_m_s
+    v1 = trajectory_from_samples(samples, lag).speed_m_s
+    before = (s >= s[tight] - 3.0 + 1e-9) & (s <= s[tight])
+    assert np.all(v1[before] <= 1.0 / k[tight] * (1 + 1e-9))  # 3.08 m/s, held 3 m early
+    assert np.all(v1 <= v0 + 1e-12)
+    assert v1[s < s[tight] - 3.0].max() > 1.0 / k[tight] + 0.5  # and not further back
