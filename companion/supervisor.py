@@ -306,8 +306,9 @@ class StaticPlannerBackend:
         self._replan_request: str | None = None
         self._planned_track_ids: frozenset[int] = frozenset()
         self._stopping = False
-        # a stop for "no feasible path": until a plan is adopted the speed never rises,
-        # whichever backend drove in between and whether or not a step is capped
+        # a stop for "no feasible path": until a plan is adopted (or the route changes; both
+        # clear it, as they clear _failure) the speed never rises, whichever backend drove
+        # in between and whether or not a step is capped
         self._failure_stop = False
         self._held = False  # at rest, held by the free distance ahead
         self._next_try_s = -math.inf
@@ -581,11 +582,9 @@ class StaticPlannerBackend:
             )
             self._failure_stop = failure is not None
             return self.brake(view, why, alarm=failure is not None)
-        if failure is None:
-            self._failure_stop = False
-        elif capped:
+        if failure is not None and capped:
             self._failure_stop = True  # the failure is what slows it down: a stop begins
-        hold = (self._stopping and capped or self._failure_stop) and not replanned
+        hold = ((self._stopping and capped) or self._failure_stop) and not replanned
         if hold:
             # a stop in progress: the speed follows the stoppable curve down, never back up
             speed = min(speed, self._speed_cmd)

@@ -35,6 +35,7 @@ __all__ = [
     "grown_radius",
     "velocity_obstacles",
     "edge_hit_times",
+    "edges_passed",
 ]
 
 _EPS = 1e-12
@@ -173,6 +174,28 @@ def velocity_obstacles(
     )
 
 
+def edges_passed(position_m, edges_m) -> tuple[np.ndarray, np.ndarray]:
+    """Which edges of a region on their left (a polygon's exterior counter-clockwise, its
+    holes clockwise) the position is past: right of the edge's line, beside the edge.
+
+    Returns
+    -------
+    beyond : (E,) bool
+    inward_unit : (E, 2) the unit normal of each edge pointing into the region
+    """
+    a = np.asarray(position_m, float)
+    e = np.asarray(edges_m, float).reshape(-1, 2, 2)
+    p0 = e[:, 0, :]
+    seg = e[:, 1, :] - p0
+    length = np.hypot(seg[:, 0], seg[:, 1])
+    u = seg / np.maximum(length, _EPS)[:, None]
+    inward = np.column_stack([-u[:, 1], u[:, 0]])
+    r = a[None, :] - p0
+    along = (r * u).sum(axis=1)
+    beyond = ((r * inward).sum(axis=1) < 0.0) & (along >= 0.0) & (along <= length)
+    return beyond, inward
+
+
 def edge_hit_times(
     position_m, velocities_m_s, edges_m, clearance_m, *, inside_left: bool = False
 ) -> np.ndarray:
@@ -248,6 +271,6 @@ def edge_hit_times(
     t_first = np.minimum(t_line, np.minimum(ends[0], ends[1]))
     out = np.where(within, np.where(closing, 0.0, np.inf), t_first)
     if inside_left:
-        beyond = (s0 < 0.0) & (q0 >= 0.0) & (q0 <= length)  # (E,)
+        beyond, _ = edges_passed(a, e)
         out = np.where(beyond[None, :], np.where(vn > 0.0, np.inf, 0.0), out)
     return out

@@ -50,7 +50,7 @@ import math
 import numpy as np
 
 from companion.avoid.admissible import AdmissibleSet, admissible_set
-from companion.avoid.cones import edge_hit_times, grown_radius, velocity_obstacles
+from companion.avoid.cones import edge_hit_times, edges_passed, grown_radius, velocity_obstacles
 from companion.avoid.params import VOParams
 from companion.avoid.profiles import first_collision_s, profile_positions
 from companion.avoid.types import MovingTracks, StaticScene, VehicleModel
@@ -181,20 +181,12 @@ def _through_the_cone(
 
 
 def _outward_speed(a, v, edges_m) -> np.ndarray:
-    """(C,) how fast each velocity heads further out past the edges the vehicle is beyond,
-    m/s: the edges bound a region to their left, and beyond one means right of its line,
-    beside it (0 for every velocity when the vehicle is past none)."""
-    p0 = edges_m[:, 0, :]
-    seg = edges_m[:, 1, :] - p0
-    length = np.maximum(np.hypot(seg[:, 0], seg[:, 1]), 1e-12)
-    ux, uy = seg[:, 0] / length, seg[:, 1] / length
-    rx, ry = a[0] - p0[:, 0], a[1] - p0[:, 1]
-    along = rx * ux + ry * uy
-    beyond = (ux * ry - uy * rx < 0.0) & (along >= 0.0) & (along <= length)  # (E,)
+    """(C,) how fast each velocity heads further out past the edges the vehicle is beyond
+    (:func:`.cones.edges_passed`), m/s; 0 for every velocity when it is past none."""
+    beyond, inward = edges_passed(a, edges_m)
     if not beyond.any():
         return np.zeros(v.shape[0])
-    inward = v[:, 0:1] * -uy[None, beyond] + v[:, 1:2] * ux[None, beyond]  # (C, E')
-    return np.maximum(-inward, 0.0).max(axis=1)
+    return np.maximum(-(v @ inward[beyond].T), 0.0).max(axis=1)
 
 
 def _previous_sides(previous: VODecision | None, ids: np.ndarray) -> np.ndarray:

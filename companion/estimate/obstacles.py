@@ -451,7 +451,7 @@ def _fit_scan(points: ScanPoints, params: ObstacleMapParams, guess=None):
     rng = np.asarray(points.range_m)
     n_rays = points.n_rays
     step = abs(points.step_rad)
-    original, n_whole = list(clusters), len(clusters)
+    whole = set(clusters)
     for _ in range(params.max_split_rounds):
         bad = [k for k, f in enumerate(fits) if _joined(f, rng, n_rays, step, params)]
         if not bad:
@@ -471,8 +471,7 @@ def _fit_scan(points: ScanPoints, params: ObstacleMapParams, guess=None):
         pairs.sort(key=lambda cf: cf[0][0])
         clusters = [c for c, _ in pairs]
         fits = [f for _, f in pairs]
-    if len(clusters) > n_whole:
-        whole = set(original)
+    if len(clusters) > len(whole):  # some were split: their pieces are marked
         fits = [
             f if c in whole else dataclasses.replace(f, piece=True)
             for c, f in zip(clusters, fits, strict=True)

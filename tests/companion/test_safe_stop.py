@@ -27,10 +27,16 @@ def fail_replans(backend):
     backend._plan = failing
 
 
-def test_a_failed_replan_keeps_a_path_that_is_still_clear():
+def started():
+    """The supervisor and its static backend, on ROUTE, after a first step at rest (t = 1 s)."""
     sup, backend = make()
     sup.set_route(ROUTE)
     sup.step(WorldView(t_s=1.0, estimate=estimate()))
+    return sup, backend
+
+
+def test_a_failed_replan_keeps_a_path_that_is_still_clear():
+    sup, backend = started()
     tracker = backend.tracker
     fail_replans(backend)
     # 2 m off the path: a replan is asked for, and fails
@@ -45,9 +51,7 @@ def test_a_failed_replan_keeps_a_path_that_is_still_clear():
 
 
 def test_a_kept_path_is_driven_at_a_speed_that_stops_before_the_block():
-    sup, backend = make()
-    sup.set_route(ROUTE)
-    sup.step(WorldView(t_s=1.0, estimate=estimate()))
+    sup, backend = started()
     fail_replans(backend)
     # an obstacle on the path 40 m ahead of a vehicle at x = 10 m doing 10 m/s
     wall = (obstacle(50.0, 0.0, 1.0),)
@@ -73,9 +77,7 @@ def test_a_stop_for_no_feasible_path_never_speeds_up_until_a_plan_is_adopted():
     # obstacle 16 m ahead caps it and a stop begins. Another backend drives a step
     # (as the velocity-obstacle manoeuvre does), and the obstacle leaves the map (the
     # path is no longer capped): while no plan is adopted, the speed only goes down.
-    sup, backend = make()
-    sup.set_route(ROUTE)
-    sup.step(WorldView(t_s=1.0, estimate=estimate()))
+    sup, backend = started()
     plan = backend._plan
     fail_replans(backend)
     t, x, v = 1.0, 10.0, 10.0
@@ -112,9 +114,7 @@ def test_a_stop_for_no_feasible_path_never_speeds_up_until_a_plan_is_adopted():
 
 
 def test_a_stop_on_a_curve_keeps_steering_along_the_path():
-    sup, backend = make()
-    sup.set_route(ROUTE)
-    sup.step(WorldView(t_s=1.0, estimate=estimate()))
+    sup, backend = started()
     traj = backend.result.trajectory
     k = int(np.argmax(np.abs(traj.curvature_1_m)))  # in the corner at (80, 0)
     x, y, h = float(traj.x_m[k]), float(traj.y_m[k]), float(traj.heading_rad[k])
@@ -131,9 +131,7 @@ def test_a_stop_on_a_curve_keeps_steering_along_the_path():
 
 
 def test_an_untrustworthy_estimate_brakes_along_the_path():
-    sup, backend = make()
-    sup.set_route(ROUTE)
-    sup.step(WorldView(t_s=1.0, estimate=estimate()))
+    sup, backend = started()
     d = sup.step(WorldView(t_s=1.1, estimate=estimate(x=20.0, speed=8.0, t=1.1, sigma=3.0)))
     assert d.alarm and "not trustworthy" in d.stop_reason
     assert 0.0 < d.speed_m_s < 8.0  # braking, from speed
@@ -142,9 +140,7 @@ def test_an_untrustworthy_estimate_brakes_along_the_path():
 
 
 def test_with_no_usable_path_the_clearest_braking_arc_is_taken():
-    sup, backend = make()
-    sup.set_route(ROUTE)
-    sup.step(WorldView(t_s=1.0, estimate=estimate()))
+    sup, backend = started()
     fail_replans(backend)
     # 9 m/s, an obstacle 8 m ahead on the path, a little to its left: no stopping before
     # it (stopping takes 9^2 / 6 + 9 x 0.3 = 16.2 m); the arc that turns right clears it
