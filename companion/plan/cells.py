@@ -130,6 +130,17 @@ class _Side:
         mu = np.clip(mu, 0.0, 1.0)
         return np.stack([g["vx"][j] + mu * dx, g["vy"][j] + mu * dy], axis=-1)
 
+    def vertex_taus(self) -> np.ndarray:
+        """tau of each vertex of this side (the edges that end on a vertex)."""
+        k = self.knots
+        if self.mode is _Mode.POINT:
+            return np.zeros(0)
+        if self.mode is _Mode.LINE:
+            return np.array([0.0, 1.0])
+        if self.mode is _Mode.ARCLEN:
+            return np.clip(k / k[-1], 0.0, 1.0)
+        return np.clip((k - k[0]) / (k[-1] - k[0]), 0.0, 1.0)
+
     def _angle_tables(self) -> dict:
         """Per-vertex and per-segment terms of the angle sweep (computed once)."""
         g = self.__dict__.get("_tables")
@@ -355,7 +366,8 @@ def _invert(cell: Cell, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     edge tau and falls through zero once: solved by regula falsi with the
     Illinois modification (bracketed, so never worse than bisection, and
     superlinear). Points behind edge 0 or beyond edge 1 (the end caps) clip to
-    tau = 0 or 1.
+    tau = 0 or 1. Every answer for a point on an edge gives the point back: where
+    the sign is not decided (edges along one line) it is an edge at a side's vertex.
     """
 
     n = p.shape[0]
@@ -405,8 +417,38 @@ def _invert(cell: Cell, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     bad = np.flatnonzero((res > tol) | (zeta < -1e-9) | (zeta > 1 + 1e-9))
     if bad.size:
         tau[bad] = _scan(cell, p[bad], tau[bad])
-        zeta[bad], _ = _zeta_residual(cell, p[bad], tau[bad])
+        zeta[bad], res[bad] = _zeta_residual(cell, p[bad], tau[bad])
+        # Where consecutive edges lie along one line (a pivot on, or in line with,
+        # a straight stretch of the far side), the side of the edge is rounding
+        # noise over a range of tau and the scan can stop on an edge that ends
+        # short of the point. Such a point lies on the edge that ends on the far
+        # vertex of the stretch: take the edge at a side's vertex that holds it.
+        miss = bad[(res[bad] > tol[bad]) | (zeta[bad] < -1e-9) | (zeta[bad] > 1 + 1e-9)]
+        if miss.size:
+            tau[miss], zeta[miss] = _on_vertex_edge(cell, p[miss], tau[miss], zeta[miss], tol[miss])
     return tau, np.clip(zeta, 0.0, 1.0)
+
+
+def _on_vertex_edge(cell: Cell, p: np.ndarray, tau: np.ndarray, zeta: np.ndarray, tol: np.ndarray):
+    """(tau, zeta) of the edge ending on a side's vertex (or edge 0 or 1) that holds each
+    point within ``tol``; points on none of them keep ``tau`` and ``zeta``."""
+    grid = np.unique(
+        np.concatenate([[0.0, 1.0], cell._left.vertex_taus(), cell._right.vertex_taus()])
+    )
+    el, er = cell.edge(grid)  # (G, 2)
+    d = er - el
+    den = np.sum(d * d, axis=1)
+    r = p[:, None, :] - el[None]  # (n, G, 2)
+    ok = den > 1e-24
+    z = np.where(ok, np.sum(r * d, axis=2) / np.where(ok, den, 1.0), 0.0)  # (n, G)
+    zc = np.clip(z, 0.0, 1.0)
+    dist = np.hypot(*np.moveaxis(r - zc[..., None] * d, -1, 0))
+    j = np.argmin(dist, axis=1)
+    rows = np.arange(p.shape[0])
+    hit = dist[rows, j] <= tol
+    tau = np.where(hit, grid[j], tau)
+    zeta = np.where(hit, zc[rows, j], zeta)
+    return tau, zeta
 
 
 def _zeta_residual(cell: Cell, p: np.ndarray, tau: np.ndarray):
