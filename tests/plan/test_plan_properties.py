@@ -27,17 +27,17 @@ TOL_M = 0.02  # sampling and float slack (the planner keeps a safety margin on t
 
 @st.composite
 def requests(draw):
-    n = draw(st.integers(2, 5), label="waypoints")
-    heading = draw(st.floats(-math.pi, math.pi), label="first leg heading")
+    n = draw(st.integers(2, 5))
+    heading = draw(st.floats(-math.pi, math.pi))
     pts = [np.zeros(2)]
     for _ in range(n - 1):
-        length = draw(st.floats(8.0, 80.0), label="leg length")
+        length = draw(st.floats(8.0, 80.0))
         pts.append(pts[-1] + length * np.array([math.cos(heading), math.sin(heading)]))
-        heading += draw(st.floats(-2.6, 2.6), label="turn")
+        heading += draw(st.floats(-2.6, 2.6))
     wp = np.array(pts)
-    widths = np.array([draw(st.floats(3.0, 30.0), label="width") for _ in range(n - 1)])
+    widths = np.array([draw(st.floats(3.0, 30.0)) for _ in range(n - 1)])
     obstacles = []
-    for _ in range(draw(st.integers(0, 6), label="obstacles")):
+    for _ in range(draw(st.integers(0, 6))):
         leg = draw(st.integers(0, n - 2))
         a, b = wp[leg], wp[leg + 1]
         u = draw(st.floats(0.0, 1.0))
@@ -51,7 +51,6 @@ def requests(draw):
             st.just(math.atan2(*(wp[1] - wp[0])[::-1])),  # along the first leg
             st.floats(-math.pi, math.pi),
         ),
-        label="start heading",
     )
     return PlanRequest(
         waypoints_m=wp,
