@@ -356,7 +356,8 @@ class StaticPlannerBackend:
                 if hit is not None and hit[0] is o:
                     c = hit[1]
                 else:
-                    c = Circle(o.center_m, o.radius_m + f * max(o.radius_sigma_m, 0.0))
+                    grown = o.radius_m + f * max(o.radius_sigma_m, 0.0)
+                    c = Circle(o.center_m, grown, bool(o.is_moving))
                 now[id(o)] = (o, c)
                 out.append(c)
             self._circle_of = now
@@ -384,7 +385,7 @@ class StaticPlannerBackend:
             if c.radius_m > o.radius_m and gap < c.radius_m:
                 if out is None:
                     out = list(circles)
-                out[i] = Circle(c.center_m, max(o.radius_m, min(c.radius_m, gap - 0.01)))
+                out[i] = Circle(c.center_m, max(o.radius_m, min(c.radius_m, gap - 0.01)), c.moving)
         return circles if out is None else tuple(out)
 
     def _changed(self, circles: tuple[Circle, ...], than: tuple[Circle, ...]) -> bool:

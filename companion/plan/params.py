@@ -103,6 +103,29 @@ class PlannerParams:
     escape_speed_m_s: float = param(
         2.0, doc="speed limit on that lead-in, until the vehicle is in free space", unit="m/s", gt=0
     )
+    narrow_room_m: float = param(
+        4.0,
+        doc="a passage is narrow where the vehicle's centre could move across the path by "
+        "less than this, left plus right (grown obstacles, shrunk corridor): a mover met "
+        "there could not be let by (0: no passage is narrow)",
+        unit="m",
+        ge=0,
+    )
+    narrow_speed_m_s: float = param(
+        4.0,
+        doc="speed limit in a narrow passage (the profile slows down before it), so that "
+        "the vehicle can still stop short of one when a mover comes into view beyond it",
+        unit="m/s",
+        gt=0,
+    )
+    narrow_reaction_s: float = param(
+        1.5,
+        doc="before a narrow passage the speed is one from which the vehicle, braking at "
+        "its tangential limit after this long (seeing a mover for what it is, the speed's "
+        "lag), stops short of it, or the narrow speed if that is higher",
+        unit="s",
+        ge=0,
+    )
     smoothing_allocation: SmoothingAllocation = param(
         SmoothingAllocation.HALF,
         doc="how corners share a leg: half (as the DP assumes) or reuse (what is left unused)",

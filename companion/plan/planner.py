@@ -528,12 +528,14 @@ def _plan_from(
     v0 = min(float(pose.speed_m_s), lim.max_speed_m_s)
     vf = float(request.goal_speed_m_s)
     if lead is None:
-        trajectory = trajectory_from_samples(samples, lim, v0_m_s=v0, vf_m_s=vf)
+        cap = _narrow_cap(checker, samples, params, lim.max_tangential_accel_m_s2)
+        trajectory = trajectory_from_samples(samples, lim, v0_m_s=v0, vf_m_s=vf, v_cap_m_s=cap)
         unsafe = _verify(checker, trajectory)
     else:
         # the part from the free point exactly as any plan; then the whole, led in
         unsafe = _verify(checker, trajectory_from_samples(samples, lim, v0_m_s=v0, vf_m_s=vf))
         joined, cap = _with_lead_in(lead, samples, params.escape_speed_m_s)
+        cap = np.minimum(cap, _narrow_cap(checker, joined, params, lim.max_tangential_accel_m_s2))
         trajectory = trajectory_from_samples(joined, lim, v0_m_s=v0, vf_m_s=vf, v_cap_m_s=cap)
         partial["lead_in_m"] = lead.length_m
     partial.update(cost=dp.cost, cost_terms=terms, gate_indices=dp.gate_indices, smoothed=path)
@@ -787,6 +789,23 @@ def _escape(request: PlanRequest, previous, checker, where: str, partial: dict) 
                 f"failed: {got.reason}",
             )
     return first
+
+
+def _narrow_cap(checker, samples, params, decel_m_s2: float) -> np.ndarray:
+    """The narrow-passage speed cap on each sample (:mod:`companion.plan.narrow`), m/s."""
+    from companion.plan.narrow import narrow_speed_cap
+
+    return narrow_speed_cap(
+        np.stack([samples.x_m, samples.y_m], axis=1),
+        samples.heading_rad,
+        samples.s_m,
+        circles_m=checker.obstacles_m[[not o.moving for o in checker.obstacles]],
+        edges_m=checker.boundary_edges_m,
+        room_m=params.narrow_room_m,
+        speed_m_s=params.narrow_speed_m_s,
+        reaction_s=params.narrow_reaction_s,
+        decel_m_s2=decel_m_s2,
+    )
 
 
 def _with_lead_in(lead: LeadIn, samples, speed_cap_m_s: float):

@@ -71,10 +71,12 @@ def trajectory_from_samples(
 
 
 def _yaw_rate_cap(s_m: np.ndarray, curvature_1_m: np.ndarray, limits: Limits) -> np.ndarray:
-    """The speed cap ``max_yaw_rate / |k|`` at each sample, held from ``speed_lag_s x v_max``
-    before each curve (the least cap over that stretch ahead), m/s (see :class:`Limits`)."""
+    """The speed cap ``max_yaw_rate / |k|`` (at least ``min_curve_speed_m_s``) at each
+    sample, held from ``speed_lag_s x v_max`` before each curve (the least cap over that
+    stretch ahead), m/s (see :class:`Limits`)."""
     with np.errstate(divide="ignore"):
         cap = limits.max_yaw_rate_rad_s / np.abs(np.asarray(curvature_1_m, float))
+    cap = np.maximum(cap, min(limits.min_curve_speed_m_s, limits.max_speed_m_s))
     reach = limits.speed_lag_s * limits.max_speed_m_s
     s = np.asarray(s_m, float)
     if reach <= 0.0 or s.size < 2:

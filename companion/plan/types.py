@@ -52,14 +52,18 @@ class Circle:
         Centre (x east, y north), m.
     radius_m : float
         Radius, m (> 0).
+    moving : bool
+        A slow mover planned around where it is (replanned as it moves): it is no part
+        of a narrow passage (:mod:`companion.plan.narrow`), which it does not stay in.
     """
 
     center_m: tuple[float, float]
     radius_m: float
+    moving: bool = False
 
     def inflated(self, margin_m: float) -> Circle:
         """The same circle grown by ``margin_m`` (half the vehicle width, plus a margin)."""
-        return Circle(self.center_m, self.radius_m + margin_m)
+        return Circle(self.center_m, self.radius_m + margin_m, self.moving)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -97,7 +101,10 @@ class Limits:
     vehicle whose speed follows its command with a first-order lag ``speed_lag_s`` is
     still slowing down a lag's travel after the command: that cap is held from
     ``speed_lag_s x max_speed_m_s`` before the curve. ``inf`` and 0 (the defaults): the
-    paper's profile.
+    paper's profile. That cap never asks for less than ``min_curve_speed_m_s``: a kink
+    of the path (a smoothed turn-back can leave one of a few cm radius, which the cap
+    alone would have crawled at 3 cm/s) is taken at that speed, the vehicle turning
+    nearly on the spot (skid steering; its radial limit allows any yaw rate at rest).
     """
 
     max_speed_m_s: float
@@ -105,6 +112,7 @@ class Limits:
     max_radial_accel_m_s2: float
     max_yaw_rate_rad_s: float = math.inf
     speed_lag_s: float = 0.0
+    min_curve_speed_m_s: float = 0.5
 
 
 @dataclasses.dataclass(frozen=True)

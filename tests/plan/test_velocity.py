@@ -263,3 +263,34 @@ def test_the_yaw_rate_cap_is_held_from_a_lag_s_travel_before_the_curve():
     assert np.all(v1[before] <= 1.0 / k[tight] * (1 + 1e-9))  # 3.08 m/s, held 3 m early
     assert np.all(v1 <= v0 + 1e-12)
     assert v1[s < s[tight] - 3.0].max() > 1.0 / k[tight] + 0.5  # and not further back
+
+
+def test_a_kink_is_taken_at_the_least_curve_speed_not_crawled():
+    """A smoothed turn-back can leave a kink of a few cm radius (51 1/m seen in a run): the
+    yaw-rate cap alone, 1.5 / 51 = 0.03 m/s held over the 3 m before it, left the rover
+    crawling for 100 s. The cap never asks for less than ``min_curve_speed_m_s`` (0.5 m/s);
+    at the kink itself the radial limit still binds, sqrt(5 / 51) = 0.31 m/s."""
+    s = np.arange(0.0, 20.0, 0.5)
+    k = np.zeros_like(s)
+    kink = 20
+    k[kink] = 51.0
+    from companion.plan.smooth import PathSamples
+
+    samples = PathSamples(
+        s_m=s,
+        x_m=s,
+        y_m=np.zeros_like(s),
+        heading_rad=np.zeros_like(s),
+        curvature_1_m=k,
+        limit_curvature_1_m=k,
+        corner_index=np.full(s.size, -1),
+        turning_indices=np.zeros(0, int),
+    )
+    lim = dataclasses.replace(LIM, max_yaw_rate_rad_s=1.5, speed_lag_s=0.3)
+    v = trajectory_from_samples(samples, lim).speed_m_s
+    assert v[kink] == pytest.approx(np.sqrt(5.0 / 51.0))  # the radial limit
+    held = (s >= s[kink] - 3.0) & (s < s[kink])
+    # 0.5 m/s over the 3 m before it (0.5 m back, the profile allows sqrt(0.31^2 + 2 3 0.5))
+    np.testing.assert_allclose(v[held], 0.5)
+    crawl = dataclasses.replace(lim, min_curve_speed_m_s=0.0)
+    assert trajectory_from_samples(samples, crawl).speed_m_s[held].max() < 0.04  # 1.5 / 51
