@@ -32,6 +32,7 @@ from companion.link.codec import Codec, mavlink
 from companion.link.transport import pipe
 from companion.mission.files import scenario_to_items
 from companion.mission.scenario import Scenario
+from companion.plan.params import PlannerParams
 from sitl import SimOptions, Simulator
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "sitl"))
@@ -39,6 +40,12 @@ from _sitl_helpers import MissionClient, Peer, Process  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIOS = REPO / "configs" / "scenarios"
+
+# The failsafe tests on paper-fig13 act at about 10 m/s on the straight before its first
+# post, where the narrow-passage limit (planner.narrow_room_m: that post leaves 3.5 m of
+# lateral room) slows the rover to 4 m/s: they run with it off, so that they act at speed.
+AT_SPEED = Config(planner=PlannerParams(narrow_room_m=0.0))
+AT_SPEED_TOML = "[planner]\nnarrow_room_m = 0.0\n"
 M = mavlink
 
 
@@ -311,11 +318,14 @@ class Restart:
     moving_s: float | None = None  # its first setpoint above 0.5 m/s
 
 
-def lockstep_restart(scenario: Scenario, items, *, kill_s: float, dead_s: float) -> Restart:
+def lockstep_restart(
+    scenario: Scenario, items, *, kill_s: float, dead_s: float, config: Config | None = None
+) -> Restart:
     """A companion (``engage=True``) drives the mission ``items`` (uploaded by the ground
     station first); at ``kill_s`` it is gone; ``dead_s`` later a new one (``engage=False``)
-    starts on the same link and is run to the goal (or the time limit)."""
-    rig = LockstepRig(scenario)
+    starts on the same link and is run to the goal (or the time limit). Both companions
+    use ``config`` (default ``Config()``)."""
+    rig = LockstepRig(scenario, config=config)
     ack = rig.upload_mission(items)
     if ack.type != M.MAV_MISSION_ACCEPTED:
         raise AssertionError(f"upload refused: {ack}")
@@ -374,10 +384,13 @@ def _finish_sitl(procs: Processes, sitl, report: Path, trace: Path) -> tuple[dic
     return json.loads(report.read_text()), rows
 
 
-def realtime_restart(procs: Processes, tmp_path: Path, scenario_path: Path, *, kill_after_s=8.0):
+def realtime_restart(
+    procs: Processes, tmp_path: Path, scenario_path: Path, *, kill_after_s=8.0, config_toml=""
+):
     """``python -m sitl --speedup 1``, MAVProxy uploads the plain WPL, ``companion run
     --engage``; ``kill -9`` it ``kill_after_s`` after it engaged; ``companion run`` (no
-    ``--engage``) again. Returns the figures, the simulator's report and truth trace rows."""
+    ``--engage``) again, both with ``--config`` holding ``config_toml`` if given. Returns
+    the figures, the simulator's report and truth trace rows."""
     from companion.mission.files import save_wpl
     from companion.mission.scenario import load_scenario
 
@@ -386,6 +399,10 @@ def realtime_restart(procs: Processes, tmp_path: Path, scenario_path: Path, *, k
     sitl, t0, report, trace = _start_sitl(procs, scenario_path, tmp_path)
     connect = f"udpout:127.0.0.1:{sitl.port('companion')}"
     run = [sys.executable, "-m", "companion", "run", "--connect", connect]
+    if config_toml:
+        cfg = tmp_path / "companion.toml"
+        cfg.write_text(config_toml)
+        run += ["--config", str(cfg)]
     first = procs.start("companion-1", [*run, "--engage"])
     first.wait_output(r"mission has no waypoint after home", 30)
     mavproxy = procs.start(

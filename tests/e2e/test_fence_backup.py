@@ -25,7 +25,7 @@ from companion.mission.scenario import load_scenario
 from sitl.fence import GeoFence
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _e2e_helpers import REPO, SCENARIOS, LockstepRig  # noqa: E402
+from _e2e_helpers import AT_SPEED, REPO, SCENARIOS, LockstepRig  # noqa: E402
 
 _spec = importlib.util.spec_from_file_location("bench_fence", REPO / "bench" / "fence.py")
 bench_fence = importlib.util.module_from_spec(_spec)
@@ -84,8 +84,8 @@ def test_the_upload_switch_turns_it_off_and_a_lossy_link_still_uploads():
 
 
 def test_companion_dies_at_speed_the_fence_stops_the_rover():
-    on = bench_fence.death_run(10.0, fence=True)
-    off = bench_fence.death_run(10.0, fence=False)
+    on = bench_fence.death_run(10.0, fence=True, config=AT_SPEED)
+    off = bench_fence.death_run(10.0, fence=False, config=AT_SPEED)
     why = f"on={on}\noff={off}"
     assert on["fence_status"] == off["fence_status"] == "accepted", why
     assert on["speed_at_death_m_s"] > 9.0, why

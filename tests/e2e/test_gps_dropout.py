@@ -21,7 +21,7 @@ from companion.mission.scenario import load_scenario
 from companion.simulate import _cross_track
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _e2e_helpers import SCENARIOS, LockstepRig  # noqa: E402
+from _e2e_helpers import AT_SPEED, SCENARIOS, LockstepRig  # noqa: E402
 
 SCENARIO = load_scenario(SCENARIOS / "paper-fig13.toml")
 START_S = 8.0
@@ -31,7 +31,7 @@ AT = SCENARIO.vehicle.max_tangential_accel_m_s2  # 3 m/s^2
 
 def _run(duration_s: float):
     rig = LockstepRig(
-        SCENARIO, config=Config(), sim_options={"gps_dropouts_s": ((START_S, duration_s),)}
+        SCENARIO, config=AT_SPEED, sim_options={"gps_dropouts_s": ((START_S, duration_s),)}
     )
     truth = []  # (t_s, speed_m_s, cross-track of the truth to the path followed, m)
 

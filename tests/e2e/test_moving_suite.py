@@ -30,12 +30,13 @@ from _e2e_helpers import SCENARIOS  # noqa: E402
 
 WORLDS = sorted(p.stem for p in (SCENARIOS / "moving").glob("*.toml"))
 
-# Collided under hybrid when measured (bench/RESULTS.md, section avoid): a pinch point
-# with a mover in the gap, and one Fig. 19 crowd. Not excused: listed so that the rest
-# of the suite guards against regressions (moving-fig19-005, an orbiter the
-# constant-velocity cones did not foresee, left this list with the orbit prediction of
-# companion.avoid.orbits; moving-pinch-004 when a stale hand-back replan request was
-# cleared on adopting a plan; both now guard those).
+# Failed under hybrid when measured (bench/RESULTS.md, section avoid): a pinch point with
+# a mover in the gap (it collided; since the narrow-passage limit it stops short of the
+# gap, but on the way back in after the mover leaves the corridor by 1.04 m). Not
+# excused: listed so that the rest of the suite guards against regressions
+# (moving-fig19-005, an orbiter the constant-velocity cones did not foresee, left this
+# list with the orbit prediction of companion.avoid.orbits; moving-pinch-004 when a
+# stale hand-back replan request was cleared on adopting a plan; both now guard those).
 KNOWN_COLLIDING = {
     "moving-pinch-003",
 }

@@ -29,6 +29,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _e2e_helpers import (  # noqa: E402
+    AT_SPEED_TOML,
     MAVPROXY,
     SCENARIOS,
     realtime_link_outage,
@@ -42,7 +43,7 @@ SCENARIO = SCENARIOS / "paper-fig13.toml"
 def test_a_companion_killed_at_speed_and_restarted_without_engage_reaches_the_goal(
     processes, tmp_path
 ):
-    fig, report = realtime_restart(processes, tmp_path, SCENARIO)
+    fig, report = realtime_restart(processes, tmp_path, SCENARIO, config_toml=AT_SPEED_TOML)
     why = processes.output() + f"\n{fig}\n{report}"
     assert fig["killed_rc"] == -signal.SIGKILL and not fig["first_said_goodbye"]
     assert fig["speed_at_kill_m_s"] is not None and fig["speed_at_kill_m_s"] > 7.0, why

@@ -25,7 +25,7 @@ import pytest
 from companion.mission.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _e2e_helpers import SCENARIOS, M, lockstep_restart, scenario_mission  # noqa: E402
+from _e2e_helpers import AT_SPEED, SCENARIOS, M, lockstep_restart, scenario_mission  # noqa: E402
 
 FIG13 = load_scenario(SCENARIOS / "paper-fig13.toml")
 # the simulator judges the corridor the companion plans in: plain waypoints = 10 m
@@ -53,7 +53,11 @@ def _route_left_m(xy, waypoints: np.ndarray) -> float:
 @pytest.mark.parametrize("dead_s", [1.0, 5.0], ids=["coasting", "stopped-by-autopilot"])
 def test_a_restarted_companion_drives_on_from_where_the_rover_is(dead_s):
     r = lockstep_restart(
-        SCENARIO, scenario_mission(FIG13, plain=True), kill_s=KILL_S, dead_s=dead_s
+        SCENARIO,
+        scenario_mission(FIG13, plain=True),
+        kill_s=KILL_S,
+        dead_s=dead_s,
+        config=AT_SPEED,
     )
     rig, sim, app = r.rig, r.rig.sim, r.rig.app
     assert r.first.route.widths_m.tolist() == [10.0, 10.0, 10.0]  # the plain mission

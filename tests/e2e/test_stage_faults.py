@@ -27,7 +27,7 @@ from companion.mission.scenario import load_scenario
 from companion.simulate import run_simulation
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _e2e_helpers import SCENARIOS, LockstepRig  # noqa: E402
+from _e2e_helpers import AT_SPEED, SCENARIOS, LockstepRig  # noqa: E402
 
 SCENARIO = load_scenario(SCENARIOS / "paper-fig13.toml")
 T0_S, T1_S = 8.0, 8.5  # the fault window, s
@@ -82,7 +82,7 @@ STAGES = {
 
 
 def _run(inject, *, monkeypatch=None):
-    rig = LockstepRig(SCENARIO, config=Config())
+    rig = LockstepRig(SCENARIO, config=AT_SPEED)
     clock = lambda: rig.sim.t_s  # noqa: E731
     inject(rig.app, clock)
     finite = []

@@ -1,6 +1,7 @@
 """Shipped scenarios and sample mission files: export, read back, stay in sync."""
 
 import importlib.util
+import re
 from pathlib import Path
 
 import numpy as np
@@ -73,11 +74,18 @@ def test_explicit_frame_moves_the_local_origin(tmp_path):
     np.testing.assert_allclose(local.waypoints_m, expected, atol=0.01)
 
 
+def _to_nanodegrees(text: str) -> str:
+    """The text with every decimal number rounded to 9 places (1e-9 deg is 0.1 mm): the
+    geodesy's last digits (1e-11 deg) differ between numpy / pymap3d releases."""
+    return re.sub(r"-?\d+\.\d+(?:[eE][-+]?\d+)?", lambda m: f"{float(m.group()):.9f}", text)
+
+
 def test_samples_are_in_sync_with_their_generator(tmp_path):
     written = _make_samples().write_samples(tmp_path)
     assert {p.name for p in written} <= {p.name for p in MISSIONS.iterdir()}
     for p in written:
-        assert (MISSIONS / p.name).read_text() == p.read_text(), p.name
+        shipped, now = (MISSIONS / p.name).read_text(), p.read_text()
+        assert _to_nanodegrees(shipped) == _to_nanodegrees(now), p.name
 
 
 @pytest.mark.parametrize("name", ["paper-fig20.waypoints", "paper-fig20.plan", "paper-fig20.rddf"])
