@@ -171,9 +171,14 @@ def main(argv=None) -> int:
         f"{len(jobs)} runs in {wall:.0f} s wall on {args.jobs} processes. "
         f"Collided under hybrid: {', '.join(hybrid_hits) or 'none'}." + note
     )
-    off = [("avoid_orbits.enabled", [False])]  # the ablation: orbit prediction off
+    # the ablations, one feature off each: (row label, --set overrides)
+    offs = [
+        ("hybrid, orbits off", [("avoid_orbits.enabled", [False])]),
+        ("hybrid, narrow passages off", [("planner.narrow_room_m", [0.0])]),
+    ]
     ablation = [
-        ("shipped", _row("hybrid, orbits off", run_companion(SETS, ["hybrid"], args.jobs, off)))
+        ("shipped", _row(label, run_companion(SETS, ["hybrid"], args.jobs, off)))
+        for label, off in offs
     ]
     pooled = []  # every held-out run, for the table by class
     for seed in [int(x) for x in args.heldout_seeds.split(",") if x.strip()]:
@@ -185,12 +190,10 @@ def main(argv=None) -> int:
             generate(Path(tmp), args.heldout_count, seed)
             held = sorted(Path(tmp).glob("*.toml"))
             got = run_companion(held, ["hybrid"], args.jobs)
-            ablation.append(
-                (
-                    f"seed {seed}",
-                    _row("hybrid, orbits off", run_companion(held, ["hybrid"], args.jobs, off)),
-                )
-            )
+            ablation += [
+                (f"seed {seed}", _row(label, run_companion(held, ["hybrid"], args.jobs, off)))
+                for label, off in offs
+            ]
         pooled += got
         hits = sorted(r["name"] for r in got if r["collisions"] > 0)
         body += (
@@ -205,8 +208,9 @@ def main(argv=None) -> int:
             "(hybrid; where the collisions are):\n\n" + _by_class(pooled, headers)
         )
     body += (
-        "\n\nAblation: hybrid with the orbit prediction off (`--set avoid_orbits.enabled=false`), "
-        "the same worlds:\n\n"
+        "\n\nAblations, the same worlds: hybrid with the orbit prediction off "
+        "(`--set avoid_orbits.enabled=false`), and with no narrow-passage speed limit "
+        "(`--set planner.narrow_room_m=0`):\n\n"
         + markdown_table(["set"] + headers, [[name, *row] for name, row in ablation])
     )
     from bench.avoid_decision import HEADERS, measure

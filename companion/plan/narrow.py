@@ -24,6 +24,8 @@ import numpy as np
 
 __all__ = ["lateral_room", "narrow_speed_cap"]
 
+_RUN = 32  # points cast together against what is near them
+
 
 def _ray_circles(p: np.ndarray, u: np.ndarray, circles: np.ndarray) -> np.ndarray:
     """(N,) distance along each ray ``p + t u`` (t > 0, |u| = 1) to the first circle, m.
@@ -87,9 +89,18 @@ def lateral_room(points_m, headings_rad, *, circles_m, edges_m, reach_m: float) 
     edges = np.asarray(edges_m, float).reshape(-1, 2, 2)
     left = np.stack([-np.sin(h), np.cos(h)], axis=1)
     room = np.zeros(p.shape[0])
-    for u in (left, -left):
-        t = np.minimum(_ray_circles(p, u, circles), _ray_segments(p, u, edges))
-        room += np.minimum(t, reach_m)
+    # a ray meets only what lies within reach_m of its start: each run of consecutive
+    # points is cast against the circles and edges near its bounding box only
+    e_lo, e_hi = edges.min(axis=1), edges.max(axis=1)
+    c_lo, c_hi = circles[:, :2] - circles[:, 2:], circles[:, :2] + circles[:, 2:]
+    for a in range(0, p.shape[0], _RUN):
+        q, u = p[a : a + _RUN], left[a : a + _RUN]
+        lo, hi = q.min(axis=0) - reach_m, q.max(axis=0) + reach_m
+        ke = np.all((e_hi >= lo) & (e_lo <= hi), axis=1)
+        kc = np.all((c_hi >= lo) & (c_lo <= hi), axis=1)
+        for side in (u, -u):
+            t = np.minimum(_ray_circles(q, side, circles[kc]), _ray_segments(q, side, edges[ke]))
+            room[a : a + _RUN] += np.minimum(t, reach_m)
     return room
 
 

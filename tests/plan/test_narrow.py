@@ -127,3 +127,19 @@ def test_a_slow_mover_planned_round_is_no_part_of_a_narrow_passage():
     assert res.status is PlanStatus.OK
     tr = res.trajectory
     assert tr.speed_m_s[np.abs(tr.x_m - 40.0) < 1.0].max() > 6.0
+
+
+def test_casting_in_runs_against_what_is_near_equals_casting_against_everything(monkeypatch):
+    import companion.plan.narrow as nw
+
+    rng = np.random.default_rng(3)
+    pts = np.column_stack([rng.uniform(0, 100, 300), rng.uniform(-5, 5, 300)])
+    hd = rng.uniform(-np.pi, np.pi, 300)
+    circles = np.column_stack(
+        [rng.uniform(0, 100, 25), rng.uniform(-5, 5, 25), rng.uniform(0.3, 3, 25)]
+    )
+    got = lateral_room(pts, hd, circles_m=circles, edges_m=STRIP, reach_m=4.0)
+    monkeypatch.setattr(nw, "_RUN", 10**9)  # one run: every circle and edge
+    np.testing.assert_array_equal(
+        got, lateral_room(pts, hd, circles_m=circles, edges_m=STRIP, reach_m=4.0)
+    )
