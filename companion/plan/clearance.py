@@ -66,6 +66,32 @@ def obstacles_near_box(obstacles_m: np.ndarray, lo, hi, margin_m: float) -> np.n
     return o[m]
 
 
+def ray_segment_hits(p: np.ndarray, u: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """(N, E) distance along each ray ``p + t u`` (|u| = 1) to each segment it meets at
+    t >= 0, m; ``inf`` where it does not (or runs parallel to it)."""
+    a = edges[None, :, 0, :]  # (1, E, 2)
+    e = edges[None, :, 1, :] - a
+    r = a - p[:, None, :]  # (N, E, 2)
+    uu = u[:, None, :]
+    den = uu[..., 0] * e[..., 1] - uu[..., 1] * e[..., 0]  # u x e
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (r[..., 0] * e[..., 1] - r[..., 1] * e[..., 0]) / den  # along the ray
+        q = (r[..., 0] * uu[..., 1] - r[..., 1] * uu[..., 0]) / den  # along the segment
+    hit = (np.abs(den) > 1e-15) & (t >= 0.0) & (q >= 0.0) & (q <= 1.0)
+    return np.where(hit, t, np.inf)
+
+
+def ray_circle_roots(p: np.ndarray, u: np.ndarray, circles: np.ndarray):
+    """For each ray ``p + t u`` (|u| = 1) and circle (x, y, r): the near root ``t`` of
+    ``|p + t u - c| = r`` (``nan`` where the line misses it), and whether ``p`` lies in
+    the circle (its boundary included); both (N, M)."""
+    d = p[:, None, :] - circles[None, :, :2]  # (N, M, 2)
+    b = np.einsum("nmk,nk->nm", d, u)
+    c = np.einsum("nmk,nmk->nm", d, d) - circles[None, :, 2] ** 2
+    with np.errstate(invalid="ignore"):
+        return -b - np.sqrt(b * b - c), c <= 0.0
+
+
 def _rings_ccw(region: shapely.Polygon) -> list[np.ndarray]:
     """Rings of a polygon oriented so the interior is on the left; not closed."""
     p = shapely.geometry.polygon.orient(region, sign=1.0)

@@ -22,43 +22,24 @@ from __future__ import annotations
 
 import numpy as np
 
+from companion.plan.clearance import obstacles_near_box, ray_circle_roots, ray_segment_hits
+
 __all__ = ["lateral_room", "narrow_speed_cap"]
 
 _RUN = 32  # points cast together against what is near them
 
 
-def _ray_circles(p: np.ndarray, u: np.ndarray, circles: np.ndarray) -> np.ndarray:
-    """(N,) distance along each ray ``p + t u`` (t > 0, |u| = 1) to the first circle, m.
-
-    A ray starting inside a circle meets it at 0. ``inf``: none met.
-    """
-    if circles.shape[0] == 0:
-        return np.full(p.shape[0], np.inf)
-    d = p[:, None, :] - circles[None, :, :2]  # (N, M, 2)
-    b = np.einsum("nmk,nk->nm", d, u)
-    c = np.einsum("nmk,nmk->nm", d, d) - circles[None, :, 2] ** 2
-    disc = b * b - c
-    with np.errstate(invalid="ignore"):
-        t = -b - np.sqrt(disc)  # the near root
-    t = np.where(c <= 0.0, 0.0, t)  # inside
-    t = np.where((disc >= 0.0) & (t >= 0.0), t, np.inf)
-    return t.min(axis=1)
-
-
-def _ray_segments(p: np.ndarray, u: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """(N,) distance along each ray ``p + t u`` (t >= 0, |u| = 1) to the first segment, m."""
-    if edges.shape[0] == 0:
-        return np.full(p.shape[0], np.inf)
-    a = edges[None, :, 0, :]  # (1, E, 2)
-    e = edges[None, :, 1, :] - a
-    r = a - p[:, None, :]  # (N, E, 2)
-    uu = u[:, None, :]
-    den = uu[..., 0] * e[..., 1] - uu[..., 1] * e[..., 0]  # u x e
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (r[..., 0] * e[..., 1] - r[..., 1] * e[..., 0]) / den  # along the ray
-        q = (r[..., 0] * uu[..., 1] - r[..., 1] * uu[..., 0]) / den  # along the segment
-    hit = (np.abs(den) > 1e-12) & (t >= 0.0) & (q >= 0.0) & (q <= 1.0)
-    return np.where(hit, t, np.inf).min(axis=1)
+def _first_hit(p: np.ndarray, u: np.ndarray, circles: np.ndarray, edges: np.ndarray):
+    """(N,) distance along each ray ``p + t u`` to the first circle or edge it meets, m
+    (0 from inside a circle; ``inf``: none)."""
+    t = np.full(p.shape[0], np.inf)
+    if circles.shape[0]:
+        root, inside = ray_circle_roots(p, u, circles)
+        root = np.where(inside, 0.0, root)
+        t = np.minimum(t, np.where(root >= 0.0, root, np.inf).min(axis=1))  # nan: missed
+    if edges.shape[0]:
+        t = np.minimum(t, ray_segment_hits(p, u, edges).min(axis=1))
+    return t
 
 
 def lateral_room(points_m, headings_rad, *, circles_m, edges_m, reach_m: float) -> np.ndarray:
@@ -92,15 +73,13 @@ def lateral_room(points_m, headings_rad, *, circles_m, edges_m, reach_m: float) 
     # a ray meets only what lies within reach_m of its start: each run of consecutive
     # points is cast against the circles and edges near its bounding box only
     e_lo, e_hi = edges.min(axis=1), edges.max(axis=1)
-    c_lo, c_hi = circles[:, :2] - circles[:, 2:], circles[:, :2] + circles[:, 2:]
     for a in range(0, p.shape[0], _RUN):
         q, u = p[a : a + _RUN], left[a : a + _RUN]
-        lo, hi = q.min(axis=0) - reach_m, q.max(axis=0) + reach_m
-        ke = np.all((e_hi >= lo) & (e_lo <= hi), axis=1)
-        kc = np.all((c_hi >= lo) & (c_lo <= hi), axis=1)
+        lo, hi = q.min(axis=0), q.max(axis=0)
+        near_e = edges[np.all((e_hi >= lo - reach_m) & (e_lo <= hi + reach_m), axis=1)]
+        near_c = obstacles_near_box(circles, lo, hi, reach_m)
         for side in (u, -u):
-            t = np.minimum(_ray_circles(q, side, circles[kc]), _ray_segments(q, side, edges[ke]))
-            room[a : a + _RUN] += np.minimum(t, reach_m)
+            room[a : a + _RUN] += np.minimum(_first_hit(q, side, near_c, near_e), reach_m)
     return room
 
 

@@ -59,7 +59,7 @@ import shapely
 import shapely.ops
 
 from companion.plan.cells import CellKind, RouteCells
-from companion.plan.clearance import SegmentChecker
+from companion.plan.clearance import SegmentChecker, ray_circle_roots, ray_segment_hits
 from companion.plan.types import Circle, PlanStatus, frozen_array
 from companion.settings import param
 
@@ -208,16 +208,8 @@ def _n_gates(length_m: np.ndarray, spacing_m: float, cap: int) -> np.ndarray:
 
 def _ray_exit(checker: SegmentChecker, o: np.ndarray, d: np.ndarray, max_len: float) -> float:
     """How far the ray o + s d (|d| = 1) runs inside S and clear of obstacles, up to max_len."""
-    e = checker.boundary_edges_m
-    a, b = e[:, 0], e[:, 1]
-    ab = b - a
-    den = d[0] * ab[:, 1] - d[1] * ab[:, 0]
-    ao = a - o
-    ok = np.abs(den) > 1e-15
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = (ao[:, 0] * ab[:, 1] - ao[:, 1] * ab[:, 0]) / den
-        t = (ao[:, 0] * d[1] - ao[:, 1] * d[0]) / den
-    hits = np.sort(s[ok & (s >= 0) & (t >= 0) & (t <= 1)])
+    s = ray_segment_hits(o[None, :], d[None, :], checker.boundary_edges_m)[0]
+    hits = np.sort(s[np.isfinite(s)])
     # The first stretch between crossings that has length: inside S if its middle is.
     best = max_len
     prev = 0.0
@@ -229,14 +221,8 @@ def _ray_exit(checker: SegmentChecker, o: np.ndarray, d: np.ndarray, max_len: fl
         prev = h
     obs = checker.obstacles_m
     if obs.shape[0]:
-        rel = o - obs[:, :2]
-        bq = rel @ d
-        cq = np.sum(rel * rel, axis=1) - obs[:, 2] ** 2
-        disc = bq * bq - cq
-        good = disc >= 0
-        r1 = -bq - np.sqrt(np.where(good, disc, 0.0))
-        r1 = np.where(good & (r1 > 0), r1, np.inf)
-        best = min(best, float(np.min(r1)))
+        r1, _ = ray_circle_roots(o[None, :], d[None, :], obs)
+        best = min(best, float(np.min(np.where(r1 > 0, r1, np.inf))))  # nan > 0 is False
     return best
 
 
