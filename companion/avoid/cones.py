@@ -132,8 +132,9 @@ def velocity_obstacles(
     dx = a[0] - b[:, 0]  # (O,)
     dy = a[1] - b[:, 1]
     if obstacle_velocities_m_s is None:
-        wx = np.broadcast_to(v[:, 0:1], (v.shape[0], b.shape[0]))
-        wy = np.broadcast_to(v[:, 1:2], (v.shape[0], b.shape[0]))
+        # (C, 1): the terms of w alone (|w|, moving) are computed once per candidate and
+        # broadcast against the obstacles
+        wx, wy = v[:, 0:1], v[:, 1:2]
     else:
         vb = np.asarray(obstacle_velocities_m_s, float).reshape(-1, 2)
         wx = v[:, 0:1] - vb[None, :, 0]

@@ -363,7 +363,7 @@ def choose_velocity(
         # every candidate collides: judge the braking, holding and fastest rows as the
         # manoeuvres they start (brake to a stop / hold / accelerate away, each steering
         # on) by their first collision over the horizon
-        rows = np.unique([0, nt // 2, nt - 1])
+        rows = np.array(sorted({0, nt // 2, nt - 1}))
         sel = (rows[:, None] * nr + np.arange(nr)[None, :]).reshape(-1)
         times = np.arange(1, int(math.ceil(horizon / dt)) + 1) * dt
         unit = grid.heading_offsets_rad / np.maximum(grid.omega_max_rad_s * dt, 1e-12)[:, None]

@@ -20,6 +20,12 @@ import numpy as np
 
 __all__ = ["profile_positions", "first_collision_s"]
 
+# the moving tracks' distances are computed this many (sample, track, path) at a time:
+# 32 KiB of float32 an array, so that a block's few arrays stay well under the C
+# allocator's 128 KiB mmap / trim thresholds (bigger temporaries were handed back to the
+# system and faulted in afresh, page by page, at every decision: most of the judge's time)
+_BLOCK_ELEMENTS = 8192
+
 
 def profile_positions(
     position_m,
@@ -56,24 +62,35 @@ def profile_positions(
     speed = np.clip(v0 + acc * t[None, :], min(v_lo, v0), max(v_hi, v0))  # (C, K+1)
     allowed = np.minimum(max_yaw_rate_rad_s, max_radial_accel_m_s2 / np.maximum(speed, 1e-6))
     rate = frac * allowed
-    turned = np.zeros_like(rate)
-    turned[:, 1:] = np.cumsum(0.5 * (rate[:, 1:] + rate[:, :-1]) * dt_s, axis=1)
+    turned = np.empty_like(rate)
+    turned[:, 0] = 0.0
+    step = rate[:, 1:] + rate[:, :-1]
+    step *= 0.5
+    step *= dt_s
+    np.cumsum(step, axis=1, out=turned[:, 1:])
     done = np.abs(turned) >= turn_cap_rad
     turned = np.clip(turned, -turn_cap_rad, turn_cap_rad)
     if go_after_turn is not None:
         go = np.asarray(go_after_turn, bool).reshape(-1, 1) & done
         first = np.where(go.any(axis=1), np.argmax(go, axis=1), t.size)  # (C,)
-        t_go = np.where(first < t.size, t[np.minimum(first, t.size - 1)], np.inf)[:, None]
-        v_go = np.take_along_axis(speed, np.minimum(first, t.size - 1)[:, None], axis=1)
+        at = np.minimum(first, t.size - 1)
+        t_go = np.where(first < t.size, t[at], np.inf)[:, None]
+        v_go = speed[np.arange(speed.shape[0]), at][:, None]
         pull = np.minimum(v_hi, v_go + max_tangential_accel_m_s2 * (t[None, :] - t_go))
         speed = np.where(t[None, :] > t_go, np.maximum(speed, pull), speed)
     psi = heading_rad + turned
-    ds = 0.5 * (speed[:, 1:] + speed[:, :-1]) * dt_s
-    pm = 0.5 * (psi[:, 1:] + psi[:, :-1])
+    ds = speed[:, 1:] + speed[:, :-1]
+    ds *= 0.5
+    ds *= dt_s
+    pm = psi[:, 1:] + psi[:, :-1]
+    pm *= 0.5
     a = np.asarray(position_m, float)
     out = np.empty(ds.shape + (2,))
-    out[..., 0] = a[0] + np.cumsum(ds * np.cos(pm), axis=1)
-    out[..., 1] = a[1] + np.cumsum(ds * np.sin(pm), axis=1)
+    for axis, trig in ((0, np.cos), (1, np.sin)):
+        step = trig(pm)
+        step *= ds
+        np.cumsum(step, axis=1, out=step)
+        np.add(a[axis], step, out=out[..., axis])
     return out, psi[:, 1:]
 
 
@@ -108,41 +125,65 @@ def first_collision_s(
     (L, C) ndarray
         First time, s, per level and path.
     """
-    # float32 halves the memory traffic of the (C, O, K) distances; centimetres are plenty
+    # float32 halves the memory traffic of the distances; centimetres are plenty. Time
+    # major, (K, N, C): the candidates, along which every operand runs, are numpy's inner
+    # loop, and a block of samples is a contiguous slice
     t = np.asarray(times_s, float)
     pts = np.asarray(points_m, np.float32)
-    px, py = pts[..., 0], pts[..., 1]  # (C, K)
+    n_paths = pts.shape[0]
+    px = np.ascontiguousarray(pts[..., 0].T)  # (K, C)
+    py = np.ascontiguousarray(pts[..., 1].T)
     radii = np.atleast_2d(np.asarray(radii_m, np.float32))
     n_levels = radii.shape[0]
-    hit = np.zeros((n_levels,) + px.shape, bool)
-    c = np.asarray(centers_m, float).reshape(-1, 2)
-    if c.shape[0]:
-        v = np.asarray(velocities_m_s, float).reshape(-1, 2)
-        bx = (c[:, 0:1] + v[:, 0:1] * t[None, :]).astype(np.float32)  # (O, K)
-        by = (c[:, 1:2] + v[:, 1:2] * t[None, :]).astype(np.float32)
-        d2 = (px[:, None, :] - bx[None]) ** 2 + (py[:, None, :] - by[None]) ** 2  # (C, O, K)
-        for lvl in range(n_levels):
-            r = radii[lvl][None, :, None]
-            hit[lvl] |= (d2 <= r * r).any(axis=1)
+    hit = np.zeros((n_levels, t.size, n_paths), bool)  # (L, K, C)
     if circles_m is not None and len(circles_m):
         s = np.asarray(circles_m, np.float32).reshape(-1, 2)
         rs = np.atleast_2d(np.asarray(circle_radii_m, np.float32))
-        d2 = (px[:, None, :] - s[None, :, 0:1]) ** 2 + (py[:, None, :] - s[None, :, 1:2]) ** 2
-        for lvl in range(n_levels):
-            r = rs[lvl][None, :, None]
-            hit[lvl] |= (d2 <= r * r).any(axis=1)
+        _hit_discs(hit, px, py, s[None, :, 0], s[None, :, 1], rs)
     if edges_m is not None and len(edges_m):
+        # path major (C, E, K), the layout of the clearances
+        ex, ey = pts[..., 0], pts[..., 1]  # (C, K)
         e = np.asarray(edges_m, np.float32).reshape(-1, 2, 2)
         p0 = e[:, 0, :]
         seg = e[:, 1, :] - p0
         ll = np.maximum((seg * seg).sum(axis=1), 1e-12)
-        rx = px[:, None, :] - p0[None, :, 0:1]  # (C, E, K)
-        ry = py[:, None, :] - p0[None, :, 1:2]
+        rx = ex[:, None, :] - p0[None, :, 0:1]  # (C, E, K)
+        ry = ey[:, None, :] - p0[None, :, 1:2]
         q = np.clip((rx * seg[None, :, 0:1] + ry * seg[None, :, 1:2]) / ll[None, :, None], 0, 1)
         dx = rx - q * seg[None, :, 0:1]
         dy = ry - q * seg[None, :, 1:2]
         d2 = dx * dx + dy * dy
         for lvl in range(n_levels):
             clear = np.asarray(edge_clearance_m[lvl], np.float32)
-            hit[lvl] |= (d2 < clear * clear).any(axis=1)
-    return np.where(hit.any(axis=2), t[np.argmax(hit, axis=2)], np.inf)
+            hit[lvl] |= (d2 < clear * clear).any(axis=1).T
+    c = np.asarray(centers_m, float).reshape(-1, 2)
+    if c.shape[0]:
+        v = np.asarray(velocities_m_s, float).reshape(-1, 2)
+        bx = (c[None, :, 0] + v[None, :, 0] * t[:, None]).astype(np.float32)  # (K, O)
+        by = (c[None, :, 1] + v[None, :, 1] * t[:, None]).astype(np.float32)
+        # the (K, O, C) distances a block of samples at a time, in order (see
+        # _BLOCK_ELEMENTS); once every path has met something at every level, the later
+        # samples cannot change a first collision
+        block = max(1, _BLOCK_ELEMENTS // (n_paths * c.shape[0]))
+        for k0 in range(0, t.size, block):
+            if k0 and hit[:, :k0].any(axis=1).all():
+                break
+            k1 = k0 + block
+            _hit_discs(hit[:, k0:k1], px[k0:k1], py[k0:k1], bx[k0:k1], by[k0:k1], radii)
+    return np.where(hit.any(axis=1), t[np.argmax(hit, axis=1)], np.inf)
+
+
+def _hit_discs(hit, px, py, bx, by, radii) -> None:
+    """Mark in ``hit`` (L, K, C) the path samples within any of N discs at each level.
+
+    ``px``, ``py`` (K, C) are the paths, ``bx``, ``by`` the centres, (K, N) (moving) or
+    (1, N) (fixed), and ``radii`` (L, N) the discs' radii at each level, m (float32).
+    """
+    d2 = px[:, None, :] - bx[..., None]  # (K, N, C), squared and summed in place
+    d2 *= d2
+    dy = py[:, None, :] - by[..., None]
+    dy *= dy
+    d2 += dy
+    for lvl in range(hit.shape[0]):
+        r = radii[lvl][None, :, None]
+        hit[lvl] |= (d2 <= r * r).any(axis=1)
