@@ -23,8 +23,8 @@ cones; a track whose recent centres lie on a circle, an orbiter, is given its
 chord velocity to where it will be when it can be met, :mod:`companion.avoid.orbits`), the static tracks as circles, the corridor's edges near the vehicle (the
 corridor the static planner shrank for the body, with that offset), the attractor
 (the midpoint of the current cell's leaving barricade; the goal in the last cell)
-and the desired velocity (the static plan's: pure pursuit's speed towards its
-reference point).
+and the desired velocity (the static plan's: its profile's speed, as pure pursuit reads
+it, towards pure pursuit's reference point).
 
 Pure: a :class:`~companion.supervisor.WorldView` in, a
 :class:`~companion.supervisor.Decision` out, no clock.
@@ -457,7 +457,7 @@ class VOBackend:
                 dx, dy = tx - est.x_m, ty - est.y_m
                 n = math.hypot(dx, dy)
                 if n > 1e-6:
-                    desired = cmd.speed_m_s * np.array([dx / n, dy / n])
+                    desired = cmd.profile_speed_m_s * np.array([dx / n, dy / n])
         if not desired.any():
             dx, dy = attractor[0] - est.x_m, attractor[1] - est.y_m
             n = math.hypot(dx, dy)

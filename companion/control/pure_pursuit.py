@@ -29,6 +29,14 @@ Paper Sec. 3 and DESIGN.md "Pure pursuit". Each step:
    that passes near its own end point earlier does not count), or the vehicle
    is past the end, the command is the profile's final speed (``vf``,
    normally 0) with zero yaw rate, and ``arrived`` is set.
+6. Speed regulation (as Nav2's regulated pure pursuit regulates by curvature): the
+   vehicle cannot turn at ``k`` faster than ``min(max_yaw_rate_rad_s / |k|,
+   sqrt(max_radial_accel_m_s2 / |k|))``, so the speed command is at most that, and
+   at least ``regulated_min_speed_m_s``. On the path the law demands the path's own
+   curvature, which the profile already allows for, and this never binds; it binds
+   when the vehicle is far off the path's heading (after an avoidance manoeuvre, a
+   turn-back): it turns round there at walking pace instead of swinging wide at the
+   profile's speed with the yaw rate clamped.
 """
 
 from __future__ import annotations
@@ -47,6 +55,7 @@ __all__ = [
     "PurePursuitParams",
     "Command",
     "lookahead_distance",
+    "steerable_speed",
     "pure_pursuit",
     "PathTracker",
 ]
@@ -80,6 +89,14 @@ class PurePursuitParams:
         unit="s",
         ge=0,
     )
+    regulated_min_speed_m_s: float = param(
+        0.5,
+        doc="speed regulation: the speed command is at most the speed that can turn at "
+        "the curvature the law demands (yaw-rate and radial limits), and at least this "
+        "(inf: no regulation)",
+        unit="m/s",
+        ge=0,
+    )
     goal_tolerance_m: float = param(
         0.3, doc="this close to the end (or past it) the vehicle has arrived", unit="m", ge=0
     )
@@ -99,7 +116,7 @@ class Command:
 
     Attributes
     ----------
-    speed_m_s : speed setpoint, m/s
+    speed_m_s : speed setpoint, m/s (the profile's, regulated by the curvature)
     yaw_rate_rad_s : ENU yaw-rate setpoint (counter-clockwise positive), rad/s
         (MAVLink's NED yaw rate is its negative)
     curvature_1_m : curvature demanded by the law before the yaw-rate clamp, 1/m
@@ -110,6 +127,7 @@ class Command:
     eta_rad : angle from the heading to the line of sight, rad
     yaw_rate_limited : the yaw rate was clamped
     arrived : the vehicle is at (or past) the end of the path
+    profile_speed_m_s : the profile's speed (led by the lag) before the regulation, m/s
     """
 
     speed_m_s: float
@@ -122,6 +140,7 @@ class Command:
     eta_rad: float = 0.0
     yaw_rate_limited: bool = False
     arrived: bool = False
+    profile_speed_m_s: float = math.nan
 
 
 def lookahead_distance(
@@ -214,6 +233,7 @@ def pure_pursuit(
     if progress.overshoot_m > 0.0 or progress.remaining_m <= p.goal_tolerance_m:
         return Command(
             speed_m_s=v_end,
+            profile_speed_m_s=v_end,
             yaw_rate_rad_s=0.0,
             curvature_1_m=0.0,
             lookahead_m=0.0,
@@ -240,7 +260,8 @@ def pure_pursuit(
     s_lead = min(progress.s_m + v * p.speed_lead_time_s, float(traj.s_m[-1]))
     speed = float(np.interp(s_lead, traj.s_m, traj.speed_m_s))
     return Command(
-        speed_m_s=speed,
+        speed_m_s=min(speed, steerable_speed(k, p)),
+        profile_speed_m_s=speed,
         yaw_rate_rad_s=float(w),
         curvature_1_m=float(k),
         lookahead_m=float(L),
@@ -250,6 +271,21 @@ def pure_pursuit(
         eta_rad=eta,
         yaw_rate_limited=bool(limited),
     )
+
+
+def steerable_speed(curvature_1_m: float, params: PurePursuitParams) -> float:
+    """The highest speed that turns at ``curvature_1_m`` within the limits, m/s.
+
+    ``min(max_yaw_rate_rad_s / |k|, sqrt(max_radial_accel_m_s2 / |k|))``, at least
+    ``regulated_min_speed_m_s``; inf for a straight line or with the regulation off
+    (``regulated_min_speed_m_s = inf``).
+    """
+    k = abs(float(curvature_1_m))
+    floor = params.regulated_min_speed_m_s
+    if k <= 0.0 or not math.isfinite(floor):
+        return math.inf
+    v = min(params.max_yaw_rate_rad_s / k, math.sqrt(params.max_radial_accel_m_s2 / k))
+    return max(v, floor)
 
 
 class PathTracker:

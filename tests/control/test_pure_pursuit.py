@@ -12,6 +12,7 @@ from companion.control.pure_pursuit import (
     PurePursuitParams,
     lookahead_distance,
     pure_pursuit,
+    steerable_speed,
 )
 from companion.settings import SettingsError, build
 
@@ -109,6 +110,49 @@ def test_yaw_rate_is_clamped_to_the_vehicle_and_radial_limits(paths):
     assert cmd.yaw_rate_rad_s == pytest.approx(-0.8)
     # Behind the vehicle (|eta| > 90 deg) the law turns as hard as it allows: sin -> 1.
     assert cmd.curvature_1_m == pytest.approx(-2.0 / cmd.lookahead_m)
+
+
+def test_speed_is_regulated_by_the_curvature_demanded():
+    # The steerable speed: min(w_max / |k|, sqrt(ar_max / |k|)), at least the floor.
+    assert steerable_speed(0.0, PARAMS) == math.inf  # a straight line: no limit
+    assert steerable_speed(0.1, PARAMS) == pytest.approx(math.sqrt(5.0 / 0.1))  # 7.07 < 15
+    assert steerable_speed(1.0, PARAMS) == pytest.approx(1.5)  # 1.5 / 1 < sqrt(5)
+    assert steerable_speed(-4.0, PARAMS) == pytest.approx(0.5)  # 1.5 / 4 = 0.375: the floor
+    off = dataclasses.replace(PARAMS, regulated_min_speed_m_s=math.inf)
+    assert steerable_speed(4.0, off) == math.inf
+
+
+def test_heading_away_from_the_path_the_speed_drops_to_what_turns(paths):
+    # At 8 m/s facing 90 deg off a straight path of profile 8 m/s: L1 = 0.6 x 8 = 4.8 m,
+    # k = 2 sin(90 deg) / 4.8 = 0.417 1/m: the speed that turns at k is
+    # min(1.5 / 0.417, sqrt(5 / 0.417)) = min(3.6, 3.46) = 3.46 m/s.
+    traj = paths.straight(100.0, speed_m_s=8.0)
+    prog = project(traj, 10.0, 0.0)
+    cmd = pure_pursuit(traj, 10.0, 0.0, math.radians(90.0), 8.0, prog, PARAMS)
+    assert cmd.lookahead_m == pytest.approx(4.8)
+    assert cmd.profile_speed_m_s == pytest.approx(8.0)
+    assert cmd.speed_m_s == pytest.approx(math.sqrt(5.0 / (2.0 / 4.8)))
+    # On the path, heading along it, the regulation does not bind.
+    on = pure_pursuit(traj, 10.0, 0.0, 0.0, 8.0, prog, PARAMS)
+    assert on.speed_m_s == on.profile_speed_m_s == pytest.approx(8.0)
+
+
+def test_turning_round_stays_tight_with_the_regulation(paths):
+    # Facing backwards on a straight path of profile 6 m/s: the vehicle must turn round.
+    # Unregulated, the speed command follows the profile while the yaw rate sits at its
+    # clamp and the turn swings wide; regulated, it turns round at walking pace.
+    traj = paths.straight(120.0, speed_m_s=6.0)
+    start = (20.0, 0.0, math.pi)
+    off = dataclasses.replace(PARAMS, regulated_min_speed_m_s=math.inf)
+    wide = paths.drive(traj, start, params=off, duration_s=10.0, speed0=0.5)
+    tight = paths.drive(traj, start, params=PARAMS, duration_s=10.0, speed0=0.5)
+    swing = {k: float(np.max(np.abs(log["cte"]))) for k, log in (("off", wide), ("on", tight))}
+    back = {k: float(20.0 - np.min(log["x"])) for k, log in (("off", wide), ("on", tight))}
+    assert swing["on"] < 0.6 * swing["off"]
+    assert back["on"] < 0.6 * back["off"]
+    # and both end on the path, driving on
+    for log in (wide, tight):
+        assert abs(log["cte"][-1]) < 0.2 and log["v"][-1] > 5.0
 
 
 def test_stops_at_the_goal_without_overshoot(paths):
