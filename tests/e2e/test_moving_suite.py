@@ -30,16 +30,15 @@ from _e2e_helpers import SCENARIOS  # noqa: E402
 
 WORLDS = sorted(p.stem for p in (SCENARIOS / "moving").glob("*.toml"))
 
-# Failed under hybrid when measured (bench/RESULTS.md, section avoid): a pinch point with
-# a mover in the gap (it collided; since the narrow-passage limit it stops short of the
-# gap, but on the way back in after the mover leaves the corridor by 1.04 m). Not
-# excused: listed so that the rest of the suite guards against regressions
-# (moving-fig19-005, an orbiter the constant-velocity cones did not foresee, left this
-# list with the orbit prediction of companion.avoid.orbits; moving-pinch-004 when a
-# stale hand-back replan request was cleared on adopting a plan; both now guard those).
-KNOWN_COLLIDING = {
-    "moving-pinch-003",
-}
+# Failed under hybrid when measured (bench/RESULTS.md, section avoid). Empty since pure
+# pursuit's speed regulation: moving-pinch-003, a pinch point with a mover in the gap,
+# had collided, then (with the narrow-passage limit) left the corridor by 1.04 m turning
+# round at 2.7 m/s with the yaw rate clamped; 0.14 m now. Not an excuse list: a world
+# here would be xfail (not strict) so that the rest of the suite guards against
+# regressions (moving-fig19-005 left it with the orbit prediction of
+# companion.avoid.orbits; moving-pinch-004 when a stale hand-back replan request was
+# cleared on adopting a plan; both now guard those).
+KNOWN_COLLIDING: set[str] = set()
 
 
 def test_the_suite_holds_every_class():
