@@ -13,7 +13,11 @@ body now. The backend takes control on the first threat.
 
 Handing back, with hysteresis: after ``release_s`` of decisions in a row with no
 track threatening at ``release_factor`` times the engage horizon, and the
-manoeuvre's own status ``CLEAR``. The static planner then replans from the
+manoeuvre's own status ``CLEAR``. The threat test is made three times: at the
+velocity the vehicle holds, at the static plan's velocity here (what the planner
+would drive once handed back), and at rest (what the vehicle would meet if it
+stopped); a manoeuvre backing away from a mover at its speed sees no threat at the
+first, and would otherwise hand back to a plan that turns round into it. The static planner then replans from the
 current state (receding horizon, DP tables reused); it never drives back to the
 last waypoint. Both switches are logged with their reason
 (:attr:`VOBackend.switches`).
@@ -301,8 +305,10 @@ class VOBackend:
                 self._calm_since_s = None
                 self.last_vo_decision = None
             return self.active
-        calm = not self._threat(view, tracks, self.switching.release_factor) and (
-            self.last_vo_decision is None or self.last_vo_decision.status is VOStatus.CLEAR
+        calm = (
+            not self._threat(view, tracks, self.switching.release_factor)
+            and (self.last_vo_decision is None or self.last_vo_decision.status is VOStatus.CLEAR)
+            and not self._plan_threatened(view, tracks)
         )
         if not calm:
             self._calm_since_s = None
@@ -317,6 +323,30 @@ class VOBackend:
             self.static.request_replan("handed back by the velocity-obstacle manoeuvre")
             return False
         return True
+
+    def _plan_threatened(self, view, tracks: MovingTracks) -> bool:
+        """Would a moving track threaten the static planner once handed back, or the
+        vehicle if it stopped? Tested at the static plan's velocity here and at rest,
+        over ``release_factor`` x the engage horizon: a manoeuvre that is backing away
+        from a mover at its speed sees no threat at the velocity it holds, but the plan
+        it would hand back to may turn round into that mover."""
+        if tracks.n == 0:
+            return False
+        est = view.estimate
+        _attractor, desired = self._targets(view)
+        for velocity in (desired, np.zeros(2)):
+            hit = threats(
+                est.x_m,
+                est.y_m,
+                velocity,
+                tracks,
+                horizon_s=self.switching.release_factor * self.switching.engage_tca_s,
+                body_radius_m=self.model.body_radius_m,
+                miss_m=self.switching.engage_miss_m,
+            )
+            if hit.any():
+                return True
+        return False
 
     def _threat_reason(self, view, tracks: MovingTracks, hit: np.ndarray) -> str:
         """Names, of the threatening tracks ``hit`` (indices), the one that comes closest

@@ -102,3 +102,34 @@ def test_the_switch_names_the_track_that_threatens_not_the_nearest():
     reason = vo.switches[-1].reason
     assert "track 9" in reason and "track 4" not in reason, reason
     assert "18 m away" in reason and "closest approach in 3.2 s" in reason, reason
+
+
+def test_does_not_hand_back_while_backing_away_from_a_mover_the_plan_drives_into():
+    # a head-on mover; the manoeuvre has stopped and backs away along the centre line at
+    # the mover's own speed: at the velocity it holds nothing closes in (relative velocity
+    # 0), but the static plan heads east into the mover, and standing still would be hit
+    # (15 m at 3 m/s: 5 s, within release_factor x engage_tca_s = 1.5 * 4 = 6 s)
+    sup, vo, static = rig()
+    head_on = mover(25.0, 0.0, -3.0, 0.0)
+    d = sup.step(
+        WorldView(t_s=1.1, estimate=estimate(x=10.0, speed=3.0, t=1.1), obstacles=(head_on,))
+    )
+    assert d.backend == "vo"
+    t, x = 1.1, 10.0
+    for _ in range(int(3 * VOBackendParams().release_s / 0.05)):  # twice the hysteresis
+        t, x = t + 0.05, x - 3.0 * 0.05
+        gap = 15.0  # the mover keeps its distance: both at 3 m/s west
+        m = mover(x + gap, 0.0, -3.0, 0.0)
+        est = estimate(x=x, heading=math.pi, speed=3.0, t=t)
+        d = sup.step(WorldView(t_s=t, estimate=est, obstacles=(m,)))
+        assert not vo._threat(
+            WorldView(t_s=t, estimate=est),
+            vo._moving(WorldView(t_s=t, estimate=est, obstacles=(m,))),
+            1.5,
+        )
+        assert d.backend == "vo", (t, vo.switches[-1])
+    # the mover gone, it hands back after the hysteresis
+    for _ in range(int(2 * VOBackendParams().release_s / 0.05)):
+        t, x = t + 0.05, x - 3.0 * 0.05
+        d = sup.step(WorldView(t_s=t, estimate=estimate(x=x, heading=math.pi, speed=3.0, t=t)))
+    assert d.backend == "static" and vo.switches[-1].to == "static"
