@@ -80,8 +80,8 @@ class VOBackendParams:
     )
     release_s: float = param(
         1.5,
-        doc="hand back after this long with no threat (at release_factor x the horizon) "
-        "and a clear manoeuvre",
+        doc="hand back after this long with no threat (at release_factor x the horizon; "
+        "at the held velocity, the static plan's and at rest) and a clear manoeuvre",
         unit="s",
         gt=0,
     )
