@@ -34,6 +34,7 @@ __all__ = [
     "ConeTerms",
     "grown_radius",
     "velocity_obstacles",
+    "passing_terms",
     "edge_hit_times",
     "edges_passed",
 ]
@@ -82,20 +83,68 @@ class ConeTerms:
     ----------
     inside : bool, the candidate lies in the obstacle's velocity obstacle
     tc_s : time to collision, s (inf where not inside)
-    tpc_s : time to possible collision (|d| - R)+ / |w|, s (inf when |w| = 0)
+    tpc_s : time to possible collision (|d| - R)+ / |w|, s (inf when |w| = 0); None when
+        not asked for (see :func:`velocity_obstacles`)
     margin_rad : signed angular margin theta_m to the cone edge, rad (< 0 inside)
     approaching : bool, the distance to the centre is falling (d.w < 0)
-    side : int8, +1 A passes left of B, -1 right, 0 dead on or no relative motion
+    side : int8, +1 A passes left of B, -1 right, 0 dead on or no relative motion; None
+        when not asked for
     distance_m : (O,) |d|, m
     """
 
     inside: np.ndarray
     tc_s: np.ndarray
-    tpc_s: np.ndarray
+    tpc_s: np.ndarray | None
     margin_rad: np.ndarray
     approaching: np.ndarray
-    side: np.ndarray
+    side: np.ndarray | None
     distance_m: np.ndarray
+
+
+def _tpc_and_side(dist, rad, dx, dy, wx, wy, wn, moving) -> tuple[np.ndarray, np.ndarray]:
+    """tpc and side (see :class:`ConeTerms`) from |d|, R, d, w, |w| and |w|^2 > eps."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tpc = np.where(moving, np.maximum(dist - rad, 0.0) / wn, np.inf)
+    # the line of sight is -d; cross(-d, w) > 0: w turns left of it
+    cross = -(dx * wy - dy * wx)
+    side = np.where(moving, np.sign(cross), 0.0).astype(np.int8)
+    return tpc, side
+
+
+def passing_terms(
+    position_m, velocity_m_s, centers_m, radii_m, obstacle_velocities_m_s
+) -> tuple[np.ndarray, np.ndarray]:
+    """tpc and side of one velocity against O obstacles: a row of :func:`velocity_obstacles`.
+
+    Parameters
+    ----------
+    position_m : (2,) array_like
+        The vehicle A, m.
+    velocity_m_s : (2,) array_like
+        Its velocity vA, m/s.
+    centers_m, obstacle_velocities_m_s : (O, 2) array_like
+        Obstacle centres b, m, and velocities vB, m/s.
+    radii_m : (O,) array_like
+        Grown radii R, m.
+
+    Returns
+    -------
+    tpc_s : (O,) ndarray
+        Time to possible collision, s (as :attr:`ConeTerms.tpc_s`).
+    side : (O,) int8 ndarray
+        As :attr:`ConeTerms.side`.
+    """
+    a = np.asarray(position_m, float)
+    v = np.asarray(velocity_m_s, float).reshape(2)
+    b = np.asarray(centers_m, float).reshape(-1, 2)
+    vb = np.asarray(obstacle_velocities_m_s, float).reshape(-1, 2)
+    rad = np.asarray(radii_m, float).reshape(-1)
+    dx = a[0] - b[:, 0]
+    dy = a[1] - b[:, 1]
+    wx = v[0] - vb[:, 0]
+    wy = v[1] - vb[:, 1]
+    ww = wx * wx + wy * wy
+    return _tpc_and_side(np.sqrt(dx * dx + dy * dy), rad, dx, dy, wx, wy, np.sqrt(ww), ww > _EPS)
 
 
 def velocity_obstacles(
@@ -104,6 +153,8 @@ def velocity_obstacles(
     centers_m,
     radii_m,
     obstacle_velocities_m_s=None,
+    *,
+    tpc_and_side: bool = True,
 ) -> ConeTerms:
     """Cone membership, tc, tpc, margin and side of C candidates against O obstacles.
 
@@ -119,6 +170,9 @@ def velocity_obstacles(
         Grown radii R (see :func:`grown_radius`), m.
     obstacle_velocities_m_s : (O, 2) array_like, optional
         Obstacle velocities vB, m/s (static obstacles when omitted).
+    tpc_and_side : bool
+        Compute ``tpc_s`` and ``side`` (None when False; :func:`passing_terms` gives them
+        for one velocity).
 
     Returns
     -------
@@ -151,19 +205,22 @@ def velocity_obstacles(
     outside_disc = c > 0.0
     inside = approaching & (~outside_disc | (disc >= 0.0))
     with np.errstate(divide="ignore", invalid="ignore"):
-        t_hit = (-dw - np.sqrt(np.maximum(disc, 0.0))) / ww
+        # NaN where disc < 0: those are never inside and outside the disc, tc discards them
+        ndw = -dw
+        t_hit = (ndw - np.sqrt(disc)) / ww
         tc = np.where(inside, np.where(outside_disc, np.maximum(t_hit, 0.0), 0.0), np.inf)
-        tpc = np.where(moving, np.maximum(dist - rad, 0.0) / wn, np.inf)
         # beta: angle between w and the line of sight -d
-        cos_beta = np.where(moving, -dw / (wn * np.maximum(dist, _EPS)), -1.0)
-        beta = np.arccos(np.clip(cos_beta, -1.0, 1.0))
+        cos_beta = np.where(moving, ndw / (wn * np.maximum(dist, _EPS)), -1.0)
+        beta = np.arccos(np.minimum(np.maximum(cos_beta, -1.0), 1.0))
         alpha = np.where(
-            outside_disc, np.arcsin(np.clip(rad / np.maximum(dist, _EPS), 0, 1)), 0.5 * np.pi
+            outside_disc,
+            np.arcsin(np.minimum(np.maximum(rad / np.maximum(dist, _EPS), 0.0), 1.0)),
+            0.5 * np.pi,
         )
     margin = beta - alpha
-    # the line of sight is -d; cross(-d, w) > 0: w turns left of it
-    cross = -(dx * wy - dy * wx)
-    side = np.where(moving, np.sign(cross), 0.0).astype(np.int8)
+    tpc = side = None
+    if tpc_and_side:
+        tpc, side = _tpc_and_side(dist, rad, dx, dy, wx, wy, wn, moving)
     return ConeTerms(
         inside=inside,
         tc_s=tc,
@@ -237,8 +294,9 @@ def edge_hit_times(
     p0, p1 = e[:, 0, :], e[:, 1, :]
     seg = p1 - p0
     length = np.hypot(seg[:, 0], seg[:, 1])
-    ux = seg[:, 0] / np.maximum(length, _EPS)
-    uy = seg[:, 1] / np.maximum(length, _EPS)
+    safe_length = np.maximum(length, _EPS)
+    ux = seg[:, 0] / safe_length
+    uy = seg[:, 1] / safe_length
     nx, ny = -uy, ux
     rx, ry = a[0] - p0[:, 0], a[1] - p0[:, 1]  # (E,)
     q0 = rx * ux + ry * uy  # along the edge
@@ -247,12 +305,11 @@ def edge_hit_times(
     vq = vx * ux + vy * uy  # (C, E)
     vn = vx * nx + vy * ny
     # distance now, and whether it is falling
-    qc = np.clip(q0, 0.0, length)
+    qc = np.minimum(np.maximum(q0, 0.0), length)
     cx, cy = rx - qc * ux, ry - qc * uy  # from the closest point to A
     dist_now = np.hypot(cx, cy)
     closing = (cx * vx + cy * vy) < 0.0
     within = dist_now <= r
-    ends = []
     with np.errstate(divide="ignore", invalid="ignore"):
         # long sides: the one facing A, at signed offset sign(s0) * r
         sgn = np.where(s0 >= 0.0, 1.0, -1.0)
@@ -260,16 +317,19 @@ def edge_hit_times(
         q_hit = q0 + vq * t_line
         ok = (t_line >= 0.0) & (vn * sgn < 0.0) & (q_hit >= 0.0) & (q_hit <= length)
         t_line = np.where(ok, t_line, np.inf)
+        # end discs: the starts of the edges, then their ends, side by side (C, 2E)
         ww = vx * vx + vy * vy
-        for px, py in ((p0[:, 0], p0[:, 1]), (p1[:, 0], p1[:, 1])):
-            dx, dy = a[0] - px, a[1] - py
-            dw = vx * dx + vy * dy
-            c = dx * dx + dy * dy - r * r
-            disc = dw * dw - ww * c
-            hit = (dw < 0.0) & (disc >= 0.0) & (ww > _EPS)
-            t = (-dw - np.sqrt(np.maximum(disc, 0.0))) / ww
-            ends.append(np.where(hit, np.maximum(t, 0.0), np.inf))
-    t_first = np.minimum(t_line, np.minimum(ends[0], ends[1]))
+        dx = a[0] - np.concatenate([p0[:, 0], p1[:, 0]])
+        dy = a[1] - np.concatenate([p0[:, 1], p1[:, 1]])
+        dw = vx * dx + vy * dy
+        rr = r * r
+        c = dx * dx + dy * dy - np.concatenate([rr, rr], axis=1)
+        disc = dw * dw - ww * c
+        hit = (dw < 0.0) & (disc >= 0.0) & (ww > _EPS)
+        t = (-dw - np.sqrt(disc)) / ww  # NaN where disc < 0, never a hit
+        ends = np.where(hit, np.maximum(t, 0.0), np.inf)
+    n_e = e.shape[0]
+    t_first = np.minimum(t_line, np.minimum(ends[:, :n_e], ends[:, n_e:]))
     out = np.where(within, np.where(closing, 0.0, np.inf), t_first)
     if inside_left:
         beyond, _ = edges_passed(a, e)

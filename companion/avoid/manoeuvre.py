@@ -50,7 +50,13 @@ import math
 import numpy as np
 
 from companion.avoid.admissible import AdmissibleSet, admissible_set
-from companion.avoid.cones import edge_hit_times, edges_passed, grown_radius, velocity_obstacles
+from companion.avoid.cones import (
+    edge_hit_times,
+    edges_passed,
+    grown_radius,
+    passing_terms,
+    velocity_obstacles,
+)
 from companion.avoid.params import VOParams
 from companion.avoid.profiles import first_collision_s, profile_positions
 from companion.avoid.types import MovingTracks, StaticScene, VehicleModel
@@ -133,9 +139,9 @@ def _urgency(tpc_s, horizon_s: float) -> np.ndarray:
         return np.minimum(1.0, horizon_s / np.maximum(tpc_s, 1e-12))
 
 
-def _cone_cost(cones, urgency, c_in: float, c_out: float, margin_scale: float) -> np.ndarray:
+def _cone_cost(margin_rad, urgency, c_in: float, c_out: float, margin_scale: float) -> np.ndarray:
     """(C, O) cost of each candidate against each obstacle (see :mod:`.params`)."""
-    theta = cones.margin_rad / margin_scale
+    theta = margin_rad / margin_scale
     shape = np.where(theta >= 0.0, c_out * np.exp(-np.maximum(theta, 0.0)), c_out - c_in * theta)
     return shape * urgency[None, :]
 
@@ -145,7 +151,8 @@ def _distance_to_segments(point_m: np.ndarray, edges_m: np.ndarray) -> np.ndarra
     p0 = edges_m[:, 0, :]
     seg = edges_m[:, 1, :] - p0
     r = point_m[None, :] - p0
-    q = np.clip((r * seg).sum(axis=1) / np.maximum((seg * seg).sum(axis=1), 1e-12), 0.0, 1.0)
+    q = (r * seg).sum(axis=1) / np.maximum((seg * seg).sum(axis=1), 1e-12)
+    q = np.minimum(np.maximum(q, 0.0), 1.0)
     d = r - q[:, None] * seg
     return np.hypot(d[:, 0], d[:, 1])
 
@@ -174,7 +181,7 @@ def _through_the_cone(
     c_now = lx * wny - ly * wnx
     c_cand = lx * wcy - ly * wcx
     with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.clip(c_now / (c_now - c_cand), 0.0, 1.0)
+        s = np.minimum(np.maximum(c_now / (c_now - c_cand), 0.0), 1.0)
     closing = (lx * wnx + ly * wny) + s * ((lx * wcx + ly * wcy) - (lx * wnx + ly * wny))
     gap = np.maximum(dist - radii, 0.0)
     return (c_now * remembered >= 0) & (c_cand * remembered < 0) & (closing * memory_s > gap)
@@ -258,23 +265,41 @@ def choose_velocity(
     a = np.array([pose.x_m, pose.y_m])
     v_max = vehicle.max_speed_m_s
 
-    # -- moving tracks
+    # -- moving tracks (and the cones of the static circles, obstacles at rest: the O
+    # tracks' columns, then the S circles', in one pass)
     radii = grown_radius(
         tracks.radii_m, vehicle.body_radius_m, p.safety_margin_m, tracks.sigmas_m, p.sigma_factor
     )
-    cones = velocity_obstacles(a, v, tracks.centers_m, radii, tracks.velocities_m_s)
-    counted = cones.inside & (cones.tc_s <= horizon)  # (C, O)
+    circles = scene.circles_m
+    n_o, n_s = tracks.n, circles.shape[0]
+    r_s = grown_radius(circles[:, 2], vehicle.body_radius_m, p.safety_margin_m)
+    radii_all = np.concatenate([radii, r_s])
+    obstacle_v = np.concatenate([tracks.velocities_m_s, np.zeros((n_s, 2))])
+    cones = velocity_obstacles(
+        a,
+        v,
+        np.concatenate([tracks.centers_m, circles[:, :2]]),
+        radii_all,
+        obstacle_v,
+        tpc_and_side=False,
+    )  # (C, O + S)
+    counted = cones.inside[:, :n_o] & (cones.tc_s[:, :n_o] <= horizon)  # (C, O)
     blocked_moving = counted.any(axis=1)
     v_now = max(pose.speed_m_s, 0.0) * np.array(
         [math.cos(pose.heading_rad), math.sin(pose.heading_rad)]
     )
-    rel_now = v_now[None, :] - tracks.velocities_m_s
-    tpc_now = _tpc_now(cones.distance_m, radii, np.hypot(rel_now[:, 0], rel_now[:, 1]))
-    urgency = _urgency(tpc_now, horizon)
-    cost = _cone_cost(cones, urgency, p.weight_inside, p.weight_outside, p.margin_scale_rad).sum(
-        axis=1
-    )
-    ttc = cones.tc_s.min(axis=1, initial=np.inf)
+    rel_now = v_now[None, :] - obstacle_v  # (O + S, 2)
+    tpc_all = _tpc_now(cones.distance_m, radii_all, np.hypot(rel_now[:, 0], rel_now[:, 1]))
+    tpc_now = tpc_all[:n_o]
+    cone_cost = _cone_cost(
+        cones.margin_rad,
+        _urgency(tpc_all, horizon),
+        p.weight_inside,
+        p.weight_outside,
+        p.margin_scale_rad,
+    )  # (C, O + S)
+    cost = cone_cost[:, :n_o].sum(axis=1)
+    ttc = cones.tc_s.min(axis=1, initial=np.inf)  # the circles' included
 
     # -- side hysteresis
     # a track is engaged while it could be met soon; only then is its side held
@@ -289,22 +314,15 @@ def choose_velocity(
     at = vehicle.max_tangential_accel_m_s2
     t_stop = dt + speed / (2.0 * at)  # time at speed v' covering v' dt + v'^2 / (2 at)
     blocked = blocked_moving.copy()
-    circles = scene.circles_m
-    r_s = np.zeros(0)
-    if circles.shape[0]:
-        r_s = grown_radius(circles[:, 2], vehicle.body_radius_m, p.safety_margin_m)
-        sc = velocity_obstacles(a, v, circles[:, :2], r_s)
-        blocked |= (sc.inside & (sc.tc_s <= t_stop[:, None])).any(axis=1)
-        u_s = _urgency(_tpc_now(sc.distance_m, r_s, float(np.hypot(*v_now))), horizon)
-        cost = cost + p.weight_static * _cone_cost(
-            sc, u_s, p.weight_inside, p.weight_outside, p.margin_scale_rad
-        ).sum(axis=1)
-        ttc = np.minimum(ttc, sc.tc_s.min(axis=1))
+    if n_s:
+        hit_s = cones.inside[:, n_o:] & (cones.tc_s[:, n_o:] <= t_stop[:, None])
+        blocked |= hit_s.any(axis=1)
+        cost = cost + p.weight_static * cone_cost[:, n_o:].sum(axis=1)
     edges = scene.edges_m
+    edge_dir = scene.edge_directions_rad
     if edges.shape[0]:
         # the body is narrower along a wall than across it: the clearance each candidate
         # needs depends on its heading against each edge (C, E)
-        edge_dir = scene.edge_directions_rad
         need = np.maximum(
             vehicle.half_extent_m(grid.headings_rad.reshape(-1, 1) - edge_dir[None, :])
             - scene.edge_offset_m,
@@ -396,8 +414,12 @@ def choose_velocity(
         # judged against the body itself (no margin, no sigma): in an emergency the margins
         # are what may be given up; the margins break ties between real-collision times
         if edges.shape[0]:
-            across = psi[:, None, :] - scene.edge_directions_rad[None, :, None]  # (C', E, K)
+            # parallel edges (a cell's two sides, often) share a direction: each distinct
+            # one is computed once
+            dirs, which = np.unique(edge_dir, return_inverse=True)
+            across = psi[:, None, :] - dirs[None, :, None]  # (C', D, K)
             edge_need = np.maximum(vehicle.half_extent_m(across) - scene.edge_offset_m, 0.0)
+            edge_need = edge_need[:, which, :]  # (C', E, K)
         else:
             edge_need = 0.0
         # only tracks that some manoeuvre can reach: one whose path stays farther from the
@@ -440,12 +462,15 @@ def choose_velocity(
             reason = f"every velocity collides; braking, first collision in {man[kb]:.1f} s"
 
     # -- sides to remember
-    keep = engaged & cones.approaching[k]
-    sides = np.where(keep, cones.side[k], 0).astype(np.int8)
+    keep = engaged & cones.approaching[k, :n_o]
+    sides = np.zeros(tracks.n, np.int8)
     side = 0
-    if np.any(sides):
-        tpc_k = np.where(sides != 0, cones.tpc_s[k], np.inf)
-        side = int(sides[int(np.argmin(tpc_k))])
+    if keep.any():
+        tpc_k, side_k = passing_terms(a, v[k], tracks.centers_m, radii, tracks.velocities_m_s)
+        sides = np.where(keep, side_k, 0).astype(np.int8)
+        if np.any(sides):
+            tpc_k = np.where(sides != 0, tpc_k, np.inf)
+            side = int(sides[int(np.argmin(tpc_k))])
 
     i, j = divmod(k, nr)
     offset = float(grid.heading_offsets_rad[i, j])
@@ -463,7 +488,7 @@ def choose_velocity(
         ttc_s=ttc.reshape(nt, nr),
         track_ids=tracks.ids,
         track_sides=sides,
-        track_ttc_s=cones.tc_s[k].copy(),
+        track_ttc_s=cones.tc_s[k, :n_o].copy(),
         manoeuvre_ttc_s=manoeuvre_ttc,
         reason=reason,
     )

@@ -56,10 +56,11 @@ def profile_positions(
     """
     t = np.arange(0, n_steps + 1) * dt_s  # (K+1,) with t = 0
     vt = np.asarray(target_speeds_m_s, float).reshape(-1, 1)
-    frac = np.clip(np.asarray(steer_fractions, float).reshape(-1, 1), -1.0, 1.0)
+    frac = np.minimum(np.maximum(np.asarray(steer_fractions, float).reshape(-1, 1), -1.0), 1.0)
     v0 = float(speed_m_s)
     acc = (vt - v0) / dt_s
-    speed = np.clip(v0 + acc * t[None, :], min(v_lo, v0), max(v_hi, v0))  # (C, K+1)
+    speed = v0 + acc * t[None, :]  # (C, K+1), held within the window
+    np.minimum(np.maximum(speed, min(v_lo, v0), out=speed), max(v_hi, v0), out=speed)
     allowed = np.minimum(max_yaw_rate_rad_s, max_radial_accel_m_s2 / np.maximum(speed, 1e-6))
     rate = frac * allowed
     turned = np.empty_like(rate)
@@ -69,7 +70,7 @@ def profile_positions(
     step *= dt_s
     np.cumsum(step, axis=1, out=turned[:, 1:])
     done = np.abs(turned) >= turn_cap_rad
-    turned = np.clip(turned, -turn_cap_rad, turn_cap_rad)
+    np.minimum(np.maximum(turned, -turn_cap_rad, out=turned), turn_cap_rad, out=turned)
     if go_after_turn is not None:
         go = np.asarray(go_after_turn, bool).reshape(-1, 1) & done
         first = np.where(go.any(axis=1), np.argmax(go, axis=1), t.size)  # (C,)
@@ -139,7 +140,7 @@ def first_collision_s(
     if circles_m is not None and len(circles_m):
         s = np.asarray(circles_m, np.float32).reshape(-1, 2)
         rs = np.atleast_2d(np.asarray(circle_radii_m, np.float32))
-        _hit_discs(hit, px, py, s[None, :, 0], s[None, :, 1], rs)
+        _hit_discs(hit, px, py, s[None, :, 0], s[None, :, 1], rs * rs)
     if edges_m is not None and len(edges_m):
         # path major (C, E, K), the layout of the clearances
         ex, ey = pts[..., 0], pts[..., 1]  # (C, K)
@@ -149,7 +150,8 @@ def first_collision_s(
         ll = np.maximum((seg * seg).sum(axis=1), 1e-12)
         rx = ex[:, None, :] - p0[None, :, 0:1]  # (C, E, K)
         ry = ey[:, None, :] - p0[None, :, 1:2]
-        q = np.clip((rx * seg[None, :, 0:1] + ry * seg[None, :, 1:2]) / ll[None, :, None], 0, 1)
+        q = (rx * seg[None, :, 0:1] + ry * seg[None, :, 1:2]) / ll[None, :, None]
+        q = np.minimum(np.maximum(q, 0, out=q), 1, out=q)
         dx = rx - q * seg[None, :, 0:1]
         dy = ry - q * seg[None, :, 1:2]
         d2 = dx * dx + dy * dy
@@ -165,19 +167,21 @@ def first_collision_s(
         # _BLOCK_ELEMENTS); once every path has met something at every level, the later
         # samples cannot change a first collision
         block = max(1, _BLOCK_ELEMENTS // (n_paths * c.shape[0]))
+        r2 = radii * radii
         for k0 in range(0, t.size, block):
             if k0 and hit[:, :k0].any(axis=1).all():
                 break
             k1 = k0 + block
-            _hit_discs(hit[:, k0:k1], px[k0:k1], py[k0:k1], bx[k0:k1], by[k0:k1], radii)
+            _hit_discs(hit[:, k0:k1], px[k0:k1], py[k0:k1], bx[k0:k1], by[k0:k1], r2)
     return np.where(hit.any(axis=1), t[np.argmax(hit, axis=1)], np.inf)
 
 
-def _hit_discs(hit, px, py, bx, by, radii) -> None:
+def _hit_discs(hit, px, py, bx, by, radii_sq) -> None:
     """Mark in ``hit`` (L, K, C) the path samples within any of N discs at each level.
 
     ``px``, ``py`` (K, C) are the paths, ``bx``, ``by`` the centres, (K, N) (moving) or
-    (1, N) (fixed), and ``radii`` (L, N) the discs' radii at each level, m (float32).
+    (1, N) (fixed), and ``radii_sq`` (L, N) the discs' squared radii at each level, m^2
+    (float32).
     """
     d2 = px[:, None, :] - bx[..., None]  # (K, N, C), squared and summed in place
     d2 *= d2
@@ -185,5 +189,4 @@ def _hit_discs(hit, px, py, bx, by, radii) -> None:
     dy *= dy
     d2 += dy
     for lvl in range(hit.shape[0]):
-        r = radii[lvl][None, :, None]
-        hit[lvl] |= (d2 <= r * r).any(axis=1)
+        hit[lvl] |= (d2 <= radii_sq[lvl][None, :, None]).any(axis=1)
