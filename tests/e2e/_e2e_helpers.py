@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import math
 import os
 import re
 import signal
@@ -384,13 +385,49 @@ def _finish_sitl(procs: Processes, sitl, report: Path, trace: Path) -> tuple[dic
     return json.loads(report.read_text()), rows
 
 
+def _wait_for_speed(
+    decisions: Path, speed_m_s: float, past_x_m: float, timeout_s: float
+) -> float | None:
+    """Follow a running companion's decision log until its estimate reaches ``speed_m_s``
+    east of ``past_x_m``; the speed seen (None at the timeout). The log is flushed every 20
+    steps (1 s)."""
+    deadline = time.monotonic() + timeout_s
+    seen = 0
+    while time.monotonic() < deadline:
+        if decisions.exists():
+            lines = decisions.read_text().splitlines()
+            for line in lines[seen:]:
+                try:
+                    row = json.loads(line)
+                except json.JSONDecodeError:
+                    break  # a line not yet written whole: read again
+                seen += 1
+                est = row.get("estimate") or {}
+                v, x = est.get("speed_m_s"), est.get("x_m")
+                known = row.get("kind") == "step" and v is not None and x is not None
+                if known and v >= speed_m_s and x >= past_x_m:
+                    return float(v)
+        time.sleep(0.05)
+    return None
+
+
 def realtime_restart(
-    procs: Processes, tmp_path: Path, scenario_path: Path, *, kill_after_s=8.0, config_toml=""
+    procs: Processes,
+    tmp_path: Path,
+    scenario_path: Path,
+    *,
+    kill_after_s=8.0,
+    kill_at_speed_m_s: float | None = None,
+    kill_past_x_m: float = -math.inf,
+    config_toml="",
 ):
     """``python -m sitl --speedup 1``, MAVProxy uploads the plain WPL, ``companion run
-    --engage``; ``kill -9`` it ``kill_after_s`` after it engaged; ``companion run`` (no
-    ``--engage``) again, both with ``--config`` holding ``config_toml`` if given. Returns
-    the figures, the simulator's report and truth trace rows."""
+    --engage``; ``kill -9`` it ``kill_after_s`` after it engaged (or, with
+    ``kill_at_speed_m_s``, as soon as its decision log shows that speed east of
+    ``kill_past_x_m``, within 60 s: on a loaded machine the wall time says little about
+    where the rover is); ``companion run``
+    (no ``--engage``) again, both with ``--config`` holding ``config_toml`` if given.
+    Returns the figures, the simulator's report and truth trace rows."""
     from companion.mission.files import save_wpl
     from companion.mission.scenario import load_scenario
 
@@ -403,7 +440,8 @@ def realtime_restart(
         cfg = tmp_path / "companion.toml"
         cfg.write_text(config_toml)
         run += ["--config", str(cfg)]
-    first = procs.start("companion-1", [*run, "--engage"])
+    decisions = tmp_path / "first-decisions.jsonl"
+    first = procs.start("companion-1", [*run, "--engage", "--decisions", str(decisions)])
     first.wait_output(r"mission has no waypoint after home", 30)
     mavproxy = procs.start(
         "mavproxy",
@@ -418,7 +456,10 @@ def realtime_restart(
     line = first.wait_output(r"mission \d+: \d+ waypoints, widths 10(, 10)* m", 20)
     mission_id = int(re.search(r"mission (\d+):", line).group(1))
     first.wait_output(r"engaged: armed and GUIDED, driving", 20)
-    time.sleep(kill_after_s)
+    if kill_at_speed_m_s is None:
+        time.sleep(kill_after_s)
+    else:
+        _wait_for_speed(decisions, kill_at_speed_m_s, kill_past_x_m, 60.0)
     os.kill(first.proc.pid, signal.SIGKILL)
     killed_rc = first.proc.wait(10)
     t_kill = time.monotonic()

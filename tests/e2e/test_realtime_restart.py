@@ -43,7 +43,17 @@ SCENARIO = SCENARIOS / "paper-fig13.toml"
 def test_a_companion_killed_at_speed_and_restarted_without_engage_reaches_the_goal(
     processes, tmp_path
 ):
-    fig, report = realtime_restart(processes, tmp_path, SCENARIO, config_toml=AT_SPEED_TOML)
+    # killed when its own log says 8.5 m/s past the first post (at x = 40 m; a fixed wall
+    # time found it braking at 3.9 m/s there on a loaded machine; killed before it, the
+    # autopilot holds the last setpoint into the post)
+    fig, report = realtime_restart(
+        processes,
+        tmp_path,
+        SCENARIO,
+        kill_at_speed_m_s=8.5,
+        kill_past_x_m=45.0,
+        config_toml=AT_SPEED_TOML,
+    )
     why = processes.output() + f"\n{fig}\n{report}"
     assert fig["killed_rc"] == -signal.SIGKILL and not fig["first_said_goodbye"]
     assert fig["speed_at_kill_m_s"] is not None and fig["speed_at_kill_m_s"] > 7.0, why
