@@ -205,6 +205,7 @@ class VOBackend:
         self._orbit_cache: tuple[float, MovingTracks, MovingTracks] | None = None
         self._edges_key = None
         self._edges = np.zeros((0, 2, 2))
+        self._targets_cache: tuple[tuple, tuple[np.ndarray, np.ndarray]] | None = None
 
     def set_route(self, route) -> None:
         self.route = route
@@ -279,13 +280,16 @@ class VOBackend:
         v = max(est.speed_m_s, 0.0)
         return v * np.array([math.cos(est.heading_rad), math.sin(est.heading_rad)])
 
-    def _threatening(self, view, tracks: MovingTracks, factor: float = 1.0) -> np.ndarray:
-        """(O,) bool: which of ``tracks`` threaten within ``factor`` x the engage horizon."""
+    def _threatening(
+        self, view, tracks: MovingTracks, factor: float = 1.0, velocity_m_s=None
+    ) -> np.ndarray:
+        """(O,) bool: which of ``tracks`` threaten within ``factor`` x the engage horizon,
+        the vehicle at ``velocity_m_s`` (default: the velocity it holds)."""
         est = view.estimate
         return threats(
             est.x_m,
             est.y_m,
-            self._held_velocity(view),
+            self._held_velocity(view) if velocity_m_s is None else velocity_m_s,
             tracks,
             horizon_s=factor * self.switching.engage_tca_s,
             body_radius_m=self.model.body_radius_m,
@@ -332,21 +336,12 @@ class VOBackend:
         it would hand back to may turn round into that mover."""
         if tracks.n == 0:
             return False
-        est = view.estimate
         _attractor, desired = self._targets(view)
-        for velocity in (desired, np.zeros(2)):
-            hit = threats(
-                est.x_m,
-                est.y_m,
-                velocity,
-                tracks,
-                horizon_s=self.switching.release_factor * self.switching.engage_tca_s,
-                body_radius_m=self.model.body_radius_m,
-                miss_m=self.switching.engage_miss_m,
-            )
-            if hit.any():
-                return True
-        return False
+        factor = self.switching.release_factor
+        return any(
+            self._threatening(view, tracks, factor, velocity).any()
+            for velocity in (desired, np.zeros(2))
+        )
 
     def _threat_reason(self, view, tracks: MovingTracks, hit: np.ndarray) -> str:
         """Names, of the threatening tracks ``hit`` (indices), the one that comes closest
@@ -463,7 +458,18 @@ class VOBackend:
 
     def _targets(self, view) -> tuple[np.ndarray, np.ndarray]:
         """(attractor, desired velocity): the leaving barricade's midpoint (the goal in the
-        last cell), and pure pursuit's speed on the static plan towards its reference."""
+        last cell), and pure pursuit's speed on the static plan towards its reference.
+
+        Asked twice in a step while the manoeuvre drives (the hand-back test, then the
+        decision): worked out once per step and plan."""
+        key = (view.t_s, self.static.plan_version, id(self.static.tracker))
+        if self._targets_cache is not None and self._targets_cache[0] == key:
+            return self._targets_cache[1]
+        out = self._work_out_targets(view)
+        self._targets_cache = (key, out)
+        return out
+
+    def _work_out_targets(self, view) -> tuple[np.ndarray, np.ndarray]:
         est = view.estimate
         goal = np.asarray(self.route.waypoints_m[-1], float)
         attractor = goal

@@ -49,6 +49,7 @@ import numpy as np
 from companion.control.progress import Progress, ProgressParams, project
 from companion.mission.geodesy import wrap_angle
 from companion.plan.types import Trajectory
+from companion.plan.velocity import max_speed_for_curvature
 from companion.settings import SettingsError, param
 
 __all__ = [
@@ -284,7 +285,8 @@ def steerable_speed(curvature_1_m: float, params: PurePursuitParams) -> float:
     floor = params.regulated_min_speed_m_s
     if k <= 0.0 or not math.isfinite(floor):
         return math.inf
-    v = min(params.max_yaw_rate_rad_s / k, math.sqrt(params.max_radial_accel_m_s2 / k))
+    # the radial limit under the yaw rate's speed, max_yaw_rate / |k|
+    v = max_speed_for_curvature(k, params.max_radial_accel_m_s2, params.max_yaw_rate_rad_s / k)
     return max(v, floor)
 
 

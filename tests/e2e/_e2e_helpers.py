@@ -392,16 +392,16 @@ def _wait_for_speed(
     east of ``past_x_m``; the speed seen (None at the timeout). The log is flushed every 20
     steps (1 s)."""
     deadline = time.monotonic() + timeout_s
-    seen = 0
+    offset, tail = 0, ""  # read on from where the last look stopped
     while time.monotonic() < deadline:
         if decisions.exists():
-            lines = decisions.read_text().splitlines()
-            for line in lines[seen:]:
-                try:
-                    row = json.loads(line)
-                except json.JSONDecodeError:
-                    break  # a line not yet written whole: read again
-                seen += 1
+            with decisions.open() as f:
+                f.seek(offset)
+                chunk = f.read()
+                offset = f.tell()
+            *lines, tail = (tail + chunk).split("\n")  # the last piece may be half written
+            for line in lines:
+                row = json.loads(line)
                 est = row.get("estimate") or {}
                 v, x = est.get("speed_m_s"), est.get("x_m")
                 known = row.get("kind") == "step" and v is not None and x is not None
