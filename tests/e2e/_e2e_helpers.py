@@ -25,15 +25,15 @@ import re
 import signal
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 from companion.app import Companion
-from companion.config import Config
+from companion.config import Config, parse_config
 from companion.link.codec import Codec, mavlink
 from companion.link.transport import pipe
 from companion.mission.files import scenario_to_items
 from companion.mission.scenario import Scenario
-from companion.plan.params import PlannerParams
 from sitl import SimOptions, Simulator
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "sitl"))
@@ -45,8 +45,8 @@ SCENARIOS = REPO / "configs" / "scenarios"
 # The failsafe tests on paper-fig13 act at about 10 m/s on the straight before its first
 # post, where the narrow-passage limit (planner.narrow_room_m: that post leaves 3.5 m of
 # lateral room) slows the rover to 4 m/s: they run with it off, so that they act at speed.
-AT_SPEED = Config(planner=PlannerParams(narrow_room_m=0.0))
 AT_SPEED_TOML = "[planner]\nnarrow_room_m = 0.0\n"
+AT_SPEED = parse_config(tomllib.loads(AT_SPEED_TOML))  # the same, for in-process runs
 M = mavlink
 
 
