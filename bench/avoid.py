@@ -17,7 +17,10 @@ checked solvable and fair by :mod:`companion.worlds`) plus the shipped
 
 Per mode: collision rate (runs with a collision, Wilson 95 % interval), goal rate,
 mean time to goal, median least clearance (body rectangle to circle, from the
-truth), runs leaving the corridor by more than 0.3 m. Then the decision time of
+truth), runs leaving the corridor by more than 0.3 m. A last row drives hybrid over the
+same worlds with one other simulator seed (``--other-seed``, 777) instead of each world's
+own: the shipped worlds were made clean at their own seeds, and the noise alone changes
+which of them collide. Then the decision time of
 the velocity-obstacle manoeuvre at 1, 5, 20 and 50 tracked obstacles
 (:mod:`bench.avoid_decision`, in-process). Figures other than times do not depend
 on the machine.
@@ -65,16 +68,21 @@ def _from_row(row: dict) -> dict:
 
 
 def run_companion(
-    paths: list[Path], modes: list[str], jobs: int, sets: list[tuple[str, list]] = ()
+    paths: list[Path],
+    modes: list[str],
+    jobs: int,
+    sets: list[tuple[str, list]] = (),
+    seed: int | None = None,
 ) -> list[dict]:
     """The companion's runs through ``companion sweep``'s engine (local processes);
-    ``sets``: ``--set`` style overrides, e.g. ``[("avoid_orbits.enabled", [False])]``."""
+    ``sets``: ``--set`` style overrides, e.g. ``[("avoid_orbits.enabled", [False])]``;
+    ``seed``: the simulator seed of every run (``None``: each world's own)."""
     from companion.mission.scenario import load_scenario
     from companion.runs import sweep
 
     tasks = sweep.make_tasks(
         [(str(p), load_scenario(p)) for p in paths],
-        seeds=None,  # each world's own seed
+        seeds=None if seed is None else [seed],
         modes=modes,
         combos=sweep.override_configs(list(sets)),  # Config() defaults, or overridden
     )
@@ -138,6 +146,13 @@ def main(argv=None) -> int:
         help="also run hybrid on worlds generated with these seeds (not shipped); '': skip",
     )
     ap.add_argument("--heldout-count", type=int, default=40)
+    ap.add_argument(
+        "--other-seed",
+        type=int,
+        default=777,
+        help="also run hybrid on the shipped worlds with this simulator seed instead of "
+        "each world's own (sensor and fix noise differ; the worlds do not); -1: skip",
+    )
     args = ap.parse_args(argv)
     modes = list(MODES)
     note = ""
@@ -164,12 +179,25 @@ def main(argv=None) -> int:
         "median min clearance m",
         "runs leaving the corridor > 0.3 m",
     ]
-    body = markdown_table(headers, [_row(m, by[m]) for m in modes])
+    table = [_row(m, by[m]) for m in modes]
     hybrid_hits = sorted(r["name"] for r in by["hybrid"] if r["collisions"] > 0)
+    other = ""
+    if args.other_seed >= 0:
+        # the shipped worlds were made clean at their own seeds: the same worlds with
+        # other noise say how much of that is the seed
+        again = run_companion(SETS, ["hybrid"], args.jobs, seed=args.other_seed)
+        table.append(_row(f"hybrid, simulator seed {args.other_seed}", again))
+        hits = sorted(r["name"] for r in again if r["collisions"] > 0)
+        other = (
+            f" With simulator seed {args.other_seed} for every world instead of its own "
+            f"(the same worlds; other sensor, fix and heading noise), hybrid collided in: "
+            f"{', '.join(hits) or 'none'}."
+        )
+    body = markdown_table(headers, table)
     body += (
         f"\n\n{len(SETS)} worlds (configs/scenarios/moving and paper-fig20), "
         f"{len(jobs)} runs in {wall:.0f} s wall on {args.jobs} processes. "
-        f"Collided under hybrid: {', '.join(hybrid_hits) or 'none'}." + note
+        f"Collided under hybrid: {', '.join(hybrid_hits) or 'none'}." + other + note
     )
     # the ablations, one feature off each: (row label, --set overrides)
     offs = [
