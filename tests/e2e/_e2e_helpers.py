@@ -416,17 +416,15 @@ def realtime_restart(
     tmp_path: Path,
     scenario_path: Path,
     *,
-    kill_after_s=8.0,
-    kill_at_speed_m_s: float | None = None,
+    kill_at_speed_m_s: float,
     kill_past_x_m: float = -math.inf,
     config_toml="",
 ):
     """``python -m sitl --speedup 1``, MAVProxy uploads the plain WPL, ``companion run
-    --engage``; ``kill -9`` it ``kill_after_s`` after it engaged (or, with
-    ``kill_at_speed_m_s``, as soon as its decision log shows that speed east of
-    ``kill_past_x_m``, within 60 s: on a loaded machine the wall time says little about
-    where the rover is); ``companion run``
-    (no ``--engage``) again, both with ``--config`` holding ``config_toml`` if given.
+    --engage``; ``kill -9`` it as soon as its decision log shows ``kill_at_speed_m_s``
+    east of ``kill_past_x_m`` (on a loaded machine the wall time since it engaged says
+    little about where the rover is; not within 60 s fails); ``companion run`` (no
+    ``--engage``) again, both with ``--config`` holding ``config_toml`` if given.
     Returns the figures, the simulator's report and truth trace rows."""
     from companion.mission.files import save_wpl
     from companion.mission.scenario import load_scenario
@@ -456,10 +454,11 @@ def realtime_restart(
     line = first.wait_output(r"mission \d+: \d+ waypoints, widths 10(, 10)* m", 20)
     mission_id = int(re.search(r"mission (\d+):", line).group(1))
     first.wait_output(r"engaged: armed and GUIDED, driving", 20)
-    if kill_at_speed_m_s is None:
-        time.sleep(kill_after_s)
-    else:
-        _wait_for_speed(decisions, kill_at_speed_m_s, kill_past_x_m, 60.0)
+    if _wait_for_speed(decisions, kill_at_speed_m_s, kill_past_x_m, 60.0) is None:
+        raise AssertionError(
+            f"the first companion never logged {kill_at_speed_m_s} m/s east of "
+            f"x = {kill_past_x_m} m within 60 s\n" + procs.output()
+        )
     os.kill(first.proc.pid, signal.SIGKILL)
     killed_rc = first.proc.wait(10)
     t_kill = time.monotonic()
