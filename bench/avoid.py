@@ -258,10 +258,11 @@ def main(argv=None) -> int:
 
 def _by_class(rows: list[dict], headers: list[str]) -> str:
     """The runs grouped by scenario class (``moving-<class>-NNN``), one row each."""
+    from bench.moving import class_of
+
     groups: dict[str, list[dict]] = {}
     for r in rows:
-        cls = r["name"].removeprefix("moving-").rsplit("-", 1)[0]
-        groups.setdefault(cls, []).append(r)
+        groups.setdefault(class_of(r["name"]), []).append(r)
     table = [[cls, *_row("hybrid", g)[1:]] for cls, g in sorted(groups.items())]
     return markdown_table(["class", *headers[1:]], table)
 

@@ -70,31 +70,19 @@ def world_sets(cache: Path, gen_seeds, count: int, pinch_count: int) -> list[tup
     return out
 
 
-def class_of(name: str) -> str:
-    return name.removeprefix("moving-").rsplit("-", 1)[0]
-
-
 def drive(worlds: list[tuple[str, Path]], jobs: int, sets, seed: int | None) -> list[dict]:
-    """One hybrid run per world (``seed``: the simulator seed of all; None: each world's)."""
+    """One hybrid run per world (``seed``: the simulator seed of all; None: each world's):
+    :func:`bench.avoid.run_companion`'s row, with the world's set."""
     from bench.avoid import run_companion
 
     rows = run_companion([p for _, p in worlds], ["hybrid"], jobs, sets, seed=seed)
-    return [
-        {
-            "set": s,
-            "name": r["name"],
-            "collisions": r["collisions"],
-            "goal": r["reached_goal"],
-            "goal_time_s": r["goal_time_s"],
-            "min_clearance_m": r["min_clearance_m"],
-            "excursion_m": r["excursion_m"],
-        }
-        for (s, _), r in zip(worlds, rows, strict=True)
-    ]
+    return [{"set": s, **r} for (s, _), r in zip(worlds, rows, strict=True)]
 
 
 def table(own: list[dict], other: list[dict]) -> str:
     """Per class and in all: the outcomes at the two seeds, world by world."""
+    from bench.moving import class_of
+
     pairs: dict[str, list[tuple[dict, dict]]] = {}
     for a, b in zip(own, other, strict=True):
         pairs.setdefault(class_of(a["name"]), []).append((a, b))
@@ -103,7 +91,7 @@ def table(own: list[dict], other: list[dict]) -> str:
     def row(label, ps):
         hit_a = [a["collisions"] > 0 for a, _ in ps]
         hit_b = [b["collisions"] > 0 for _, b in ps]
-        missed = sum((not a["goal"]) + (not b["goal"]) for a, b in ps)
+        missed = sum((not a["reached_goal"]) + (not b["reached_goal"]) for a, b in ps)
         wide = sum((a["excursion_m"] > 0.3) + (b["excursion_m"] > 0.3) for a, b in ps)
         return [
             label,
@@ -129,7 +117,7 @@ def totals(runs: dict) -> str:
         parts.append(f"{key} seed: {sum(r['collisions'] > 0 for r in rs)} collide")
     all_runs = runs["own"] + runs["other"]
     hits = sum(r["collisions"] > 0 for r in all_runs)
-    missed = sum(not r["goal"] for r in all_runs)
+    missed = sum(not r["reached_goal"] for r in all_runs)
     wide = sum(r["excursion_m"] > 0.3 for r in all_runs)
     return (
         f"{'; '.join(parts)}; {hits} of {len(all_runs)} runs in all, goal missed {missed}, "
@@ -151,7 +139,7 @@ def compare(a: dict, b: dict) -> str:
                 f"{what} {f(x)} -> {f(y)}"
                 for what, f in (
                     ("collisions", lambda r: r["collisions"]),
-                    ("goal", lambda r: r["goal"]),
+                    ("goal", lambda r: r["reached_goal"]),
                     ("excursion > 0.3 m", lambda r: r["excursion_m"] > 0.3),
                 )
                 if f(x) != f(y)
@@ -162,15 +150,15 @@ def compare(a: dict, b: dict) -> str:
 
 
 def _parse_sets(items: list[str]) -> list[tuple[str, list]]:
-    import tomllib
+    """``--set`` as ``companion sweep`` reads it (:func:`companion.runs.sweep.parse_sets`),
+    one value per field: the table pairs each world's two runs."""
+    from companion.runs.sweep import parse_sets
 
-    out = []
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise SystemExit(f"--set {item!r}: expected SECTION.FIELD=VALUE")
-        out.append((key.strip(), [tomllib.loads(f"v = {value}")["v"]]))
-    return out
+    sets = parse_sets(items)
+    for key, values in sets:
+        if len(values) != 1:
+            raise SystemExit(f"--set {key}: one value here (run once per value)")
+    return sets
 
 
 def main(argv=None) -> int:
@@ -205,12 +193,6 @@ def main(argv=None) -> int:
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(runs, indent=1))
-    hits = [
-        f"{r['set']}/{r['name']}"
-        for key in ("own", "other")
-        for r in runs[key]
-        if r["collisions"] > 0
-    ]
     body = (
         table(runs["own"], runs["other"])
         + f"\n\n{len(worlds)} held-out worlds (generator seeds {', '.join(map(str, gen_seeds))}"
@@ -224,6 +206,9 @@ def main(argv=None) -> int:
     )
     if args.no_write:
         print(body)
+        hits = [
+            f"{r['set']}/{r['name']}" for k in ("own", "other") for r in runs[k] if r["collisions"]
+        ]
         print("collided:", ", ".join(hits) or "none")
     else:
         write_section(

@@ -31,7 +31,8 @@ from companion.runs import sweep  # noqa: E402
 MOVING = REPO / "configs" / "scenarios" / "moving"
 
 
-def _class_of(name: str) -> str:
+def class_of(name: str) -> str:
+    """The class of a generated world from its name (``moving-<class>-NNN``)."""
     return name.removeprefix("moving-").rsplit("-", 1)[0]
 
 
@@ -71,12 +72,12 @@ def run(directory: Path, modes: list[str], jobs: int) -> str:
     body = [
         markdown_table(headers, [_row(m, [r for r in results if r["mode"] == m]) for m in modes])
     ]
-    classes = sorted({_class_of(r["scenario"]) for r in results})
+    classes = sorted({class_of(r["scenario"]) for r in results})
     per_class = []
     for c in classes:
-        row: list[object] = [c, sum(1 for p in paths if _class_of(p.stem) == c)]
+        row: list[object] = [c, sum(1 for p in paths if class_of(p.stem) == c)]
         for m in modes:
-            rs = [r for r in results if r["mode"] == m and _class_of(r["scenario"]) == c]
+            rs = [r for r in results if r["mode"] == m and class_of(r["scenario"]) == c]
             row.append(
                 f"{sum(r['reached_goal'] for r in rs)} / {sum(r['collisions'] > 0 for r in rs)}"
             )

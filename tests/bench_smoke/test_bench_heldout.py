@@ -6,6 +6,8 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
@@ -18,7 +20,7 @@ def run(name, hit=0, goal=True, exc=0.0, set_="s7"):
         "set": set_,
         "name": name,
         "collisions": hit,
-        "goal": goal,
+        "reached_goal": goal,
         "goal_time_s": 20.0 if goal else None,
         "min_clearance_m": 1.0 - hit,
         "excursion_m": exc,
@@ -47,6 +49,12 @@ def test_compare_lists_the_worlds_whose_outcome_changed():
     assert out[0].startswith("A a: own seed: 1 collide; other seed: 0 collide; 1 of 2 runs")
     assert out[1].startswith("B b: own seed: 0 collide")
     assert out[2:] == ["own seed  s7/moving-pinch-000: collisions 1 -> 0"]
+
+
+def test_a_set_is_parsed_as_the_sweep_parses_it_one_value_each():
+    assert heldout._parse_sets(["avoid.sigma_factor=3.0"]) == [("avoid.sigma_factor", [3.0])]
+    with pytest.raises(SystemExit, match="one value here"):
+        heldout._parse_sets(["avoid.sigma_factor=2,3"])
 
 
 def test_a_tiny_held_out_run_end_to_end(tmp_path, capsys):
