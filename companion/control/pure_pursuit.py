@@ -11,7 +11,11 @@ Paper Sec. 3 and DESIGN.md "Pure pursuit". Each step:
    wavelength_fraction * 2 pi / max|k|`` with ``max|k|`` taken over the arc the
    reference point can reach, ``[s, s + L1]``. Near a tight turn this bound wins
    over ``lookahead_min_m``; on a circle of radius ``R`` it gives ``L1 <= pi R / 2
-   < 2 R``, so the look-ahead circle always meets the path ahead.
+   < 2 R``, so the look-ahead circle always meets the path ahead. It never goes below
+   ``lookahead_floor_m``: a plan may hold a corner of a few centimetres radius (two
+   gates close together in a narrow passage), and a reference that near the vehicle
+   flips from side to side at each step (it circled at the floor speed, heading
+   swinging 70 deg either way, then left the corner 60 deg off the path).
 3. Reference point: the first point of the path ahead of the projection at
    straight-line distance ``L1`` from the vehicle. When the vehicle is farther
    than ``L1 / sqrt(2)`` from the path, ``L1`` grows to ``sqrt(2) |cross-track|``
@@ -77,6 +81,13 @@ class PurePursuitParams:
         gt=0,
         le=1,
     )
+    lookahead_floor_m: float = param(
+        0.5,
+        doc="L1 never below this, however tight the path's curvature (a corner of a few cm "
+        "radius would give a reference a few cm ahead: too near to steer by)",
+        unit="m",
+        gt=0,
+    )
     max_yaw_rate_rad_s: float = param(1.5, doc="yaw rate limit of the vehicle", unit="rad/s", gt=0)
     max_radial_accel_m_s2: float = param(
         5.0,
@@ -103,6 +114,12 @@ class PurePursuitParams:
     )
 
     def __post_init__(self) -> None:
+        if self.lookahead_floor_m > self.lookahead_min_m:
+            raise SettingsError(
+                "lookahead_floor_m",
+                f"must be <= lookahead_min_m ({self.lookahead_min_m:g} m), "
+                f"got {self.lookahead_floor_m:g}",
+            )
         if self.lookahead_min_m > self.lookahead_max_m:
             raise SettingsError(
                 "lookahead_max_m",
@@ -150,14 +167,15 @@ def lookahead_distance(
     """Speed-scheduled L1, bounded by the local wavelength.
 
     ``clamp(lookahead_time_s * |v|, lookahead_min_m, lookahead_max_m)``, then at
-    most ``wavelength_fraction * 2 pi / max_abs_curvature_1_m``.
+    most ``wavelength_fraction * 2 pi / max_abs_curvature_1_m``, and at least
+    ``lookahead_floor_m``.
     """
     p = params
     L = min(max(p.lookahead_time_s * abs(float(speed_m_s)), p.lookahead_min_m), p.lookahead_max_m)
     k = abs(float(max_abs_curvature_1_m))
     if k > 0.0:
         L = min(L, p.wavelength_fraction * 2.0 * math.pi / k)
-    return max(L, 1e-3)
+    return max(L, p.lookahead_floor_m)
 
 
 def _max_curvature_ahead(traj: Trajectory, s0: float, horizon_m: float) -> float:

@@ -223,3 +223,13 @@ def test_params_are_validated():
         build(PurePursuitParams, {"lookahead_min_m": 5.0, "lookahead_max_m": 2.0})
     with pytest.raises(SettingsError, match="wavelength_fraction"):
         build(PurePursuitParams, {"wavelength_fraction": 0.0})
+
+
+def test_lookahead_has_a_floor_at_a_corner_of_a_few_centimetres():
+    # a kink of 4 cm radius (k = 25 1/m): a quarter wavelength is 2 pi / 25 / 4 = 6 cm,
+    # a reference too near to steer by; L1 stays at lookahead_floor_m (0.5 m)
+    p = PurePursuitParams()
+    assert lookahead_distance(0.5, 25.0, p) == pytest.approx(p.lookahead_floor_m)
+    assert lookahead_distance(0.5, 2.0, p) == pytest.approx(math.pi / 4)  # above the floor
+    with pytest.raises(SettingsError, match="lookahead_floor_m"):
+        PurePursuitParams(lookahead_floor_m=3.0)
