@@ -3,7 +3,7 @@
 * :func:`trajectory_from_xy`: a :class:`Trajectory` through sampled points, with
   arc length, tangent and curvature computed from the samples, and a speed profile
   (constant, or ramping down to ``v_end`` over the last metres at ``decel``);
-* :func:`straight`, :func:`circle`, :func:`hairpin`, :func:`sine`;
+* :func:`straight`, :func:`circle`, :func:`hairpin`, :func:`sine`, :func:`kink`;
 * :func:`drive`: a unicycle with first-order speed and yaw-rate lags following a
   :class:`PathTracker` at the control rate.
 """
@@ -72,6 +72,18 @@ def sine(length_m=200.0, amplitude_m=3.0, wavelength_m=40.0, spacing=0.25, **kw)
     return trajectory_from_xy(
         np.column_stack([x, amplitude_m * np.sin(2 * np.pi * x / wavelength_m)]), **kw
     )
+
+
+def kink(turn_deg=30.0, radius_m=0.04, leg_m=8.0, spacing=0.25, **kw) -> Trajectory:
+    """East along y = 0 for ``leg_m``, a left turn of ``turn_deg`` on a ``radius_m`` arc
+    (a corner such as two close gates give a plan), then ``leg_m`` straight on."""
+    a = math.radians(turn_deg)
+    x1 = np.arange(0.0, leg_m, spacing)
+    th = np.linspace(0.0, a, 8)
+    arc = np.column_stack([leg_m + radius_m * np.sin(th), radius_m * (1.0 - np.cos(th))])
+    d = np.arange(spacing, leg_m, spacing)
+    leg2 = arc[-1] + np.column_stack([d * math.cos(a), d * math.sin(a)])
+    return trajectory_from_xy(np.vstack([np.column_stack([x1, 0 * x1]), arc, leg2]), **kw)
 
 
 def drive(

@@ -27,3 +27,15 @@ def test_cross_track_rms_within_0_3_m_under_0_2_m_noise(paths, name):
         assert cmd.arrived
         assert math.dist(final[:2], (traj.x_m[-1], traj.y_m[-1])) < 0.6
         assert final[3] < 0.05
+
+
+@pytest.mark.parametrize("turn_deg", [30.0, 60.0])
+def test_a_corner_of_a_few_centimetres_is_driven_without_circling(paths, turn_deg):
+    # a 4 cm radius corner (curvature 25 1/m) driven at 0.5 m/s: the wavelength bound
+    # alone would put the reference 6 cm ahead (0.25 * 2 pi / 25), the law chases it and
+    # swings 0.18-0.30 m off the path; with the 0.5 m floor the corner is cut by < 0.1 m
+    traj = paths.kink(turn_deg, speed_m_s=0.5, v_end=0.0)
+    assert np.abs(traj.curvature_1_m).max() == pytest.approx(25.0)
+    log = paths.drive(traj, (0.0, 0.0, 0.0), duration_s=40.0, speed0=0.5)
+    assert np.abs(log["cte"]).max() < 0.1
+    assert log["arrived"][-1]
