@@ -31,7 +31,10 @@ from _sitl_helpers import UdpPeer, command_long  # noqa: E402
 M = mavlink
 SCENARIO = SCENARIOS / "paper-fig13.toml"
 PASSPHRASE = "realtime signing test passphrase"
-RUN_S = 17.0  # simulated = wall seconds the simulator runs
+# simulated = wall seconds the simulator runs. The attacker has 3.5 s alone, then the
+# companion starts (a fresh Python that compiles its imports: up to ~10 s beside the other
+# test worker) and must still drive > 10 m: 17 s left it 2 s of driving once (2.1 m)
+RUN_S = 30.0
 
 
 def attack(peer: UdpPeer, vx: float) -> None:
