@@ -83,7 +83,8 @@ def kink(turn_deg=30.0, radius_m=0.04, leg_m=8.0, spacing=0.25, **kw) -> Traject
     arc = np.column_stack([leg_m + radius_m * np.sin(th), radius_m * (1.0 - np.cos(th))])
     d = np.arange(spacing, leg_m, spacing)
     leg2 = arc[-1] + np.column_stack([d * math.cos(a), d * math.sin(a)])
-    return trajectory_from_xy(np.vstack([np.column_stack([x1, 0 * x1]), arc, leg2]), **kw)
+    leg1 = np.column_stack([x1, np.zeros_like(x1)])
+    return trajectory_from_xy(np.vstack([leg1, arc, leg2]), **kw)
 
 
 def drive(

@@ -31,10 +31,12 @@ from _sitl_helpers import UdpPeer, command_long  # noqa: E402
 M = mavlink
 SCENARIO = SCENARIOS / "paper-fig13.toml"
 PASSPHRASE = "realtime signing test passphrase"
-# simulated = wall seconds the simulator runs. The attacker has 3.5 s alone, then the
-# companion starts (a fresh Python that compiles its imports: up to ~10 s beside the other
-# test worker) and must still drive > 10 m: 17 s left it 2 s of driving once (2.1 m)
-RUN_S = 30.0
+# The attacker has 3.5 s alone, then the companion starts (a fresh Python that compiles
+# its imports: up to ~10 s beside the other test worker). The simulator is stopped
+# (SIGTERM: it still writes its report) DRIVE_S wall seconds after the companion engages,
+# so the drive never depends on how long the start took; RUN_S only bounds the run.
+DRIVE_S = 10.0
+RUN_S = 120.0  # simulated = wall seconds
 
 
 def attack(peer: UdpPeer, vx: float) -> None:
@@ -137,12 +139,13 @@ def test_signed_companion_drives_and_an_unsigned_attacker_on_its_port_is_ignored
     companion.wait_output(r"engaged: armed and GUIDED, driving", 30)
     gcs = UdpPeer(f"udpout:127.0.0.1:{sitl.port('gcs')}")
     try:
-        while sitl.proc.poll() is None:
+        deadline = time.monotonic() + DRIVE_S
+        while time.monotonic() < deadline and sitl.proc.poll() is None:
             attack(gcs, -2.0)  # disarm, HOLD, reverse
             time.sleep(0.05)
     finally:
         gcs.close()
-    assert sitl.wait_exit(30) == 0
+    assert sitl.stop() == 0  # SIGTERM: the report is written on the way out
     assert PASSPHRASE not in companion.all_output()
 
     report = json.loads(report_path.read_text())
