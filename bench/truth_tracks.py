@@ -1,0 +1,231 @@
+"""Is the held-out gap perception or decision? Hybrid driven on the simulator's truth.
+
+A diagnostic, not a mode a user runs: the companion's obstacle map is bypassed in-process
+(the scans are still folded, and then ignored) and the planners are handed the truth.
+
+* ``map``: the companion as shipped (its obstacle map, from the 72 OBSTACLE_DISTANCE rays).
+* ``sector``: the truth of each obstacle while any of it is inside the sensor's sector and
+  range (seen from the companion's own pose estimate), exact position, radius and velocity;
+  out of it, a static obstacle is kept where it was last seen, a moving one carried on at its
+  last velocity for ``obstacles.moving_out_of_view_ttl_s`` and then forgotten, as the map
+  does. What is left is the field of view: no noise, no segmentation, no tracking lag.
+* ``exact``: every obstacle, everywhere, at every step (the knowledge ORCA's ``orca-exact``
+  peer has in bench/avoid.py). A moving obstacle is moving from the start.
+
+Obstacles of the scenario's ``moving`` kinds are ``is_moving`` at their true speed; the
+others are static. Collisions of ``exact`` are the decision layer's alone.
+
+    python bench/truth_tracks.py [--jobs 2] [--modes map,sector,exact] [--seed S]
+
+Runs the held-out worlds of bench/heldout.py (generated into out/heldout if missing) at
+each world's own simulator seed (``--seed`` for another); prints per class and writes the
+section "Hybrid on the simulator's truth" of bench/RESULTS.md unless ``--no-write``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from multiprocessing import Pool
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != REPO / "bench"]
+sys.path.insert(0, str(REPO))
+
+from bench._results import markdown_table, write_section  # noqa: E402
+
+MODES = ("map", "sector", "exact")
+
+
+def _in_sector(pose, center, radius, range_m: float, fov_deg: float) -> bool:
+    """Does any of the disc lie inside the sector (range and half angle) seen from ``pose``?"""
+    dx, dy = center[0] - pose.x_m, center[1] - pose.y_m
+    d = math.hypot(dx, dy)
+    if d <= radius:
+        return True
+    if d - radius > range_m:
+        return False
+    off = math.atan2(dy, dx) - pose.heading_rad
+    off = abs(math.atan2(math.sin(off), math.cos(off)))
+    return off <= math.radians(0.5 * fov_deg) + math.asin(min(radius / d, 1.0))
+
+
+def truth_injector(scenario, mode: str, moving_ttl_s: float):
+    """``inject`` for :func:`companion.simulate.run_simulation`: the map's answers replaced."""
+    from companion.estimate.obstacles import TrackedObstacle
+    from sitl.world import ObstacleField
+
+    world = ObstacleField(scenario.obstacles)
+    moving = [s.is_moving for s in scenario.obstacles]
+    radii = world.radii_m
+
+    def inject(app):
+        memory: dict[int, tuple[float, tuple, tuple]] = {}  # id -> (t seen, centre, velocity)
+        first_seen: dict[int, float] = {}
+
+        def obstacles(now_s: float):
+            pos = world.positions_at(now_s)
+            vel = world.velocities_at(now_s)
+            est = app.filter.predicted(now_s)
+            out = []
+            for i in range(len(world)):
+                c, v = (float(pos[i, 0]), float(pos[i, 1])), (float(vel[i, 0]), float(vel[i, 1]))
+                seen = mode == "exact" or (
+                    est.initialized
+                    and _in_sector(
+                        est, c, radii[i], scenario.sensor.range_m, scenario.sensor.fov_deg
+                    )
+                )
+                if seen:
+                    memory[i] = (now_s, c, v)
+                    first_seen.setdefault(i, now_s)
+                elif i in memory:
+                    t_seen, c0, v0 = memory[i]
+                    if moving[i] and now_s - t_seen > moving_ttl_s:
+                        del memory[i]
+                        continue
+                    dt = now_s - t_seen if moving[i] else 0.0
+                    c, v = (c0[0] + v0[0] * dt, c0[1] + v0[1] * dt), v0
+                else:
+                    continue
+                out.append(
+                    TrackedObstacle(
+                        track_id=i + 1,
+                        center_m=c,
+                        radius_m=float(radii[i]),
+                        velocity_m_s=v if moving[i] else (0.0, 0.0),
+                        is_moving=bool(moving[i]),
+                        first_seen_s=first_seen[i],
+                        last_seen_s=memory[i][0],
+                        n_hits=10,
+                        center_sigma_m=0.0,
+                        radius_sigma_m=0.0,
+                        moving_since_s=first_seen[i] if moving[i] else None,
+                    )
+                )
+            return out
+
+        app.obstacle_map.obstacles = obstacles
+
+    return inject
+
+
+def run_one(job: tuple[str, str, str, int | None, float | None]) -> dict:
+    """One hybrid run of world ``path`` with the obstacles of ``mode`` (a moving obstacle
+    out of view kept ``moving_ttl_s``; None: as long as the map keeps it)."""
+    set_name, path, mode, seed, moving_ttl_s = job
+    import logging
+
+    logging.getLogger("companion").setLevel(logging.ERROR)
+    from companion.config import Config
+    from companion.mission.scenario import load_scenario
+    from companion.simulate import run_simulation
+
+    scenario = load_scenario(path)
+    config = Config()
+    inject = (
+        None
+        if mode == "map"
+        else truth_injector(
+            scenario,
+            mode,
+            config.obstacles.moving_out_of_view_ttl_s if moving_ttl_s is None else moving_ttl_s,
+        )
+    )
+    t0 = time.perf_counter()
+    rep = run_simulation(scenario, config, seed=seed, inject=inject).report
+    return {
+        "set": set_name,
+        "name": scenario.name,
+        "mode": mode,
+        "collisions": int(rep["collisions"]),
+        "reached_goal": bool(rep["reached_goal"]),
+        "goal_time_s": rep["goal_time_s"],
+        "excursion_m": float(rep.get("max_corridor_excursion_m") or 0.0),
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def table(rows: list[dict], modes) -> str:
+    from bench.moving import class_of
+
+    classes = sorted({class_of(r["name"]) for r in rows})
+    headers = ["class", "worlds"] + [f"collide, {m}" for m in modes]
+    headers += [f"goal missed, {m}" for m in modes]
+    body = []
+    for c in [*classes, None]:
+        rs = [r for r in rows if c is None or class_of(r["name"]) == c]
+        by = {m: [r for r in rs if r["mode"] == m] for m in modes}
+        body.append(
+            [c or "**all**", len(by[modes[0]])]
+            + [sum(r["collisions"] > 0 for r in by[m]) for m in modes]
+            + [sum(not r["reached_goal"] for r in by[m]) for m in modes]
+        )
+    return markdown_table(headers, body)
+
+
+def main(argv=None) -> int:
+    from bench.heldout import GEN_SEEDS, world_sets
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--modes", default=",".join(MODES))
+    ap.add_argument("--seed", type=int, default=None, help="simulator seed (default: each world's)")
+    ap.add_argument("--cache", type=Path, default=REPO / "out" / "heldout")
+    ap.add_argument(
+        "--moving-ttl-s",
+        type=float,
+        default=None,
+        help="sector: a moving obstacle out of view is kept this long (default: as the map)",
+    )
+    ap.add_argument("--no-write", action="store_true")
+    args = ap.parse_args(argv)
+    modes = [m.strip() for m in args.modes.split(",") if m.strip()]
+    for m in modes:
+        if m not in MODES:
+            raise SystemExit(f"--modes: unknown mode {m!r} (known: {', '.join(MODES)})")
+    worlds = world_sets(args.cache, GEN_SEEDS, 40, 30)
+    jobs = [(s, str(p), m, args.seed, args.moving_ttl_s) for m in modes for s, p in worlds]
+    t0 = time.perf_counter()
+    with Pool(args.jobs) as pool:
+        rows = pool.map(run_one, jobs, chunksize=1)
+    wall = time.perf_counter() - t0
+    body = table(rows, modes) + (
+        f"\n\n{len(worlds)} held-out worlds of bench/heldout.py, hybrid, simulator seed "
+        f"{'each world' + chr(39) + 's own' if args.seed is None else args.seed}"
+        + (
+            f", moving obstacles out of view kept {args.moving_ttl_s:g} s"
+            if args.moving_ttl_s
+            else ""
+        )
+        + f"; {len(rows)} runs in {wall:.0f} s wall on {args.jobs} processes. Collided: "
+        + "; ".join(
+            f"{m}: "
+            + (
+                ", ".join(
+                    f"{r['set']}/{r['name']}" for r in rows if r["mode"] == m and r["collisions"]
+                )
+                or "none"
+            )
+            for m in modes
+        )
+        + "."
+    )
+    if args.no_write:
+        print(body)
+    else:
+        write_section(
+            "truth",
+            "Hybrid on the simulator's truth (bench/truth_tracks.py)",
+            body,
+            level=3,
+            parent="Moving obstacles: hybrid, static, none and ORCA (bench/avoid.py)",
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

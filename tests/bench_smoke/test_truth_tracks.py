@@ -1,0 +1,95 @@
+"""The truth-fed diagnostic of bench/truth_tracks.py: the sector test and what the planners get."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from bench.truth_tracks import _in_sector, truth_injector  # noqa: E402
+from companion.mission.scenario import parse_scenario  # noqa: E402
+
+
+def _pose(x=0.0, y=0.0, heading_deg=0.0):
+    return SimpleNamespace(x_m=x, y_m=y, heading_rad=math.radians(heading_deg), initialized=True)
+
+
+@pytest.mark.parametrize(
+    "center, radius, inside, why",
+    [
+        ((10.0, 0.0), 1.0, True, "straight ahead"),
+        ((-10.0, 0.0), 1.0, False, "behind"),
+        ((41.5, 0.0), 1.0, False, "its near side 40.5 m away: beyond the 40 m range"),
+        ((40.5, 0.0), 1.0, True, "its near side 39.5 m away"),
+        # 62 deg off the axis (the sector's edge is at 60): its edge reaches back
+        # asin(1 / 10) = 5.7 deg, inside
+        ((10 * math.cos(math.radians(62)), 10 * math.sin(math.radians(62))), 1.0, True, "edge"),
+        ((10 * math.cos(math.radians(70)), 10 * math.sin(math.radians(70))), 1.0, False, "70 deg"),
+        ((0.5, 0.0), 1.0, True, "over the sensor"),
+    ],
+)
+def test_in_sector(center, radius, inside, why):
+    assert _in_sector(_pose(), center, radius, 40.0, 120.0) is inside, why
+
+
+def _world():
+    return parse_scenario(
+        {
+            "name": "truth-test",
+            "origin": {"lat_deg": 37.0, "lon_deg": -122.0},
+            "mission": {"waypoints_m": [[0.0, 0.0], [100.0, 0.0]], "widths_m": [20.0]},
+            "obstacles": [
+                {"kind": "static", "center_m": [-20.0, 0.0], "radius_m": 1.0},  # behind
+                # coming west at 2 m/s, 30 m ahead at t = 0
+                {
+                    "kind": "linear",
+                    "center_m": [30.0, 2.0],
+                    "velocity_m_s": [-2.0, 0.0],
+                    "radius_m": 1.0,
+                },  # fmt: skip
+            ],
+        }
+    )
+
+
+def _app(pose):
+    app = SimpleNamespace(filter=SimpleNamespace(predicted=lambda t: pose.value))
+    app.obstacle_map = SimpleNamespace(obstacles=None)
+    return app
+
+
+def test_exact_gives_every_obstacle_where_it_truly_is():
+    pose = SimpleNamespace(value=_pose())
+    app = _app(pose)
+    truth_injector(_world(), "exact", 3.0)(app)
+    got = {o.track_id: o for o in app.obstacle_map.obstacles(5.0)}
+    assert set(got) == {1, 2}
+    assert got[1].center_m == pytest.approx((-20.0, 0.0)) and not got[1].is_moving
+    assert got[2].center_m == pytest.approx((20.0, 2.0))  # 30 - 2 x 5
+    assert got[2].velocity_m_s == pytest.approx((-2.0, 0.0)) and got[2].is_moving
+    assert got[2].speed_m_s == pytest.approx(2.0)
+
+
+def test_sector_keeps_a_mover_out_of_view_for_the_ttl_at_its_last_velocity():
+    pose = SimpleNamespace(value=_pose())
+    app = _app(pose)
+    truth_injector(_world(), "sector", 3.0)(app)
+    first = {o.track_id for o in app.obstacle_map.obstacles(0.0)}
+    assert first == {2}  # the post behind is not seen
+    pose.value = _pose(heading_deg=180.0)  # turned round at t = 1: the mover out of view
+    got = {o.track_id: o for o in app.obstacle_map.obstacles(1.0)}
+    assert set(got) == {1, 2}  # now the post is seen; the mover carried on
+    assert got[2].center_m == pytest.approx((28.0, 2.0))  # 30 - 2 x 1
+    later = {o.track_id: o for o in app.obstacle_map.obstacles(2.9)}
+    assert later[2].center_m == pytest.approx((24.2, 2.0))  # 2.9 s after last seen at 0
+    pose.value = _pose(heading_deg=90.0)  # the post out of view: kept where it was
+    gone = {o.track_id: o for o in app.obstacle_map.obstacles(3.1)}
+    assert set(gone) == {1}  # the mover 3.1 s unseen, more than the 3 s: forgotten
+    assert gone[1].center_m == pytest.approx((-20.0, 0.0))
