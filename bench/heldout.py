@@ -40,6 +40,8 @@ from bench._results import markdown_table, write_section  # noqa: E402
 
 GEN_SEEDS = (7, 11, 31, 41, 51, 61, 71, 81, 91, 101, 111, 121)
 PINCH_SEED = 21
+#: the RESULTS.md section the held-out tables go under
+AVOID_SECTION = "Moving obstacles: hybrid, static, none and ORCA (bench/avoid.py)"
 HEADERS = [
     "class",
     "worlds",
@@ -216,7 +218,7 @@ def main(argv=None) -> int:
             "Held-out worlds at two seeds (bench/heldout.py)",
             body,
             level=3,
-            parent="Moving obstacles: hybrid, static, none and ORCA (bench/avoid.py)",
+            parent=AVOID_SECTION,
         )
     return 0
 

@@ -168,7 +168,7 @@ def table(rows: list[dict], modes) -> str:
 
 
 def main(argv=None) -> int:
-    from bench.heldout import GEN_SEEDS, world_sets
+    from bench.heldout import AVOID_SECTION, GEN_SEEDS, world_sets
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--jobs", type=int, default=2)
@@ -222,7 +222,7 @@ def main(argv=None) -> int:
             "Hybrid on the simulator's truth (bench/truth_tracks.py)",
             body,
             level=3,
-            parent="Moving obstacles: hybrid, static, none and ORCA (bench/avoid.py)",
+            parent=AVOID_SECTION,
         )
     return 0
 
