@@ -4,6 +4,10 @@ A diagnostic, not a mode a user runs: the companion's obstacle map is bypassed i
 (the scans are still folded, and then ignored) and the planners are handed the truth.
 
 * ``map``: the companion as shipped (its obstacle map, from the 72 OBSTACLE_DISTANCE rays).
+* ``velocity``: the map's own tracks (where, how big, which exist), each given the true
+  velocity and moving / static of the true obstacle whose edge is within 1.5 m of its
+  centre (the rest as the map has them): what the velocity estimate and the moving
+  classification cost.
 * ``sector``: the truth of each obstacle while any of it is inside the sensor's sector and
   range (seen from the companion's own pose estimate), exact position, radius and velocity;
   out of it, a static obstacle is kept where it was last seen, a moving one carried on at its
@@ -25,6 +29,7 @@ section "Hybrid on the simulator's truth" of bench/RESULTS.md unless ``--no-writ
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 import time
@@ -35,9 +40,12 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != REPO / "bench"]
 sys.path.insert(0, str(REPO))
 
+import numpy as np  # noqa: E402
+
 from bench._results import markdown_table, write_section  # noqa: E402
 
-MODES = ("map", "sector", "exact")
+MODES = ("map", "velocity", "sector", "exact")
+_MATCH_M = 1.5  # velocity: a track is the true obstacle whose edge is this near its centre
 
 
 def _in_sector(pose, center, radius, range_m: float, fov_deg: float) -> bool:
@@ -61,6 +69,28 @@ def truth_injector(scenario, mode: str, moving_ttl_s: float):
     world = ObstacleField(scenario.obstacles)
     moving = [s.is_moving for s in scenario.obstacles]
     radii = world.radii_m
+
+    def inject_velocity(app):
+        own = app.obstacle_map.obstacles
+
+        def obstacles(now_s: float):
+            pos = world.positions_at(now_s)
+            vel = world.velocities_at(now_s)
+            out = []
+            for o in own(now_s):
+                d = np.hypot(pos[:, 0] - o.center_m[0], pos[:, 1] - o.center_m[1]) - radii
+                i = int(np.argmin(d)) if d.size else -1
+                if i < 0 or d[i] > _MATCH_M:
+                    out.append(o)  # nothing true there: the map's own
+                    continue
+                v = (float(vel[i, 0]), float(vel[i, 1])) if moving[i] else (0.0, 0.0)
+                out.append(dataclasses.replace(o, velocity_m_s=v, is_moving=bool(moving[i])))
+            return out
+
+        app.obstacle_map.obstacles = obstacles
+
+    if mode == "velocity":
+        return inject_velocity
 
     def inject(app):
         memory: dict[int, tuple[float, tuple, tuple]] = {}  # id -> (t seen, centre, velocity)

@@ -93,3 +93,37 @@ def test_sector_keeps_a_mover_out_of_view_for_the_ttl_at_its_last_velocity():
     gone = {o.track_id: o for o in app.obstacle_map.obstacles(3.1)}
     assert set(gone) == {1}  # the mover 3.1 s unseen, more than the 3 s: forgotten
     assert gone[1].center_m == pytest.approx((-20.0, 0.0))
+
+
+def test_velocity_keeps_the_maps_tracks_and_gives_them_the_true_motion():
+    from companion.estimate.obstacles import TrackedObstacle
+
+    def track(tid, center, velocity, moving):
+        return TrackedObstacle(
+            track_id=tid,
+            center_m=center,
+            radius_m=1.0,
+            velocity_m_s=velocity,
+            is_moving=moving,
+            first_seen_s=0.0,
+            last_seen_s=1.0,
+            n_hits=5,
+            center_sigma_m=0.2,
+            radius_sigma_m=0.1,
+        )
+
+    own = [
+        track(4, (-19.5, 0.4), (0.8, 0.1), True),  # the post, believed moving
+        track(5, (20.5, 2.5), (-1.2, 0.6), True),  # the mover (truly at (20, 2) at t = 5)
+        track(6, (0.0, -8.0), (0.0, 0.0), False),  # nothing true there
+    ]
+    app = _app(SimpleNamespace(value=_pose()))
+    app.obstacle_map.obstacles = lambda t: own
+    truth_injector(_world(), "velocity", 3.0)(app)
+    got = {o.track_id: o for o in app.obstacle_map.obstacles(5.0)}
+    assert set(got) == {4, 5, 6}
+    assert got[4].center_m == (-19.5, 0.4)  # where the map has it
+    assert got[4].velocity_m_s == (0.0, 0.0) and not got[4].is_moving
+    assert got[5].center_m == (20.5, 2.5)
+    assert got[5].velocity_m_s == pytest.approx((-2.0, 0.0)) and got[5].is_moving
+    assert got[6] is own[2]
