@@ -201,23 +201,44 @@ class SensorMemory:
         The sensor's sector, bisected by the heading (``scenario.sensor``).
     memory_s
         How long an obstacle that left the sector is kept, s, extrapolated from its last
-        seen position at its last seen velocity.
+        seen position at its last seen velocity: one value for all, or (N,) per obstacle
+        (``inf``: kept for ever).
+    radii_m
+        (N,) obstacle radii: an obstacle is in the sector when any of its disc is (default:
+        when its centre is).
+
+    Attributes
+    ----------
+    ever_seen : set of int
+        Every obstacle seen so far.
+    last_seen_s : dict
+        Obstacle index -> the last time it was in the sector, s (while it is known).
     """
 
-    def __init__(self, range_m: float, fov_deg: float, memory_s: float):
+    def __init__(self, range_m: float, fov_deg: float, memory_s, radii_m=None):
         self.range_m = float(range_m)
         self.half_fov_rad = 0.5 * math.radians(fov_deg)
-        self.memory_s = float(memory_s)
+        self.memory_s = np.asarray(memory_s, float)
+        self.radii_m = None if radii_m is None else np.asarray(radii_m, float).reshape(-1)
         self._last: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
         self.ever_seen: set[int] = set()
 
+    @property
+    def last_seen_s(self) -> dict[int, float]:
+        return {i: t for i, (t, _p, _v) in self._last.items()}
+
     def in_sector(self, x_m: float, y_m: float, heading_rad: float, centres_m) -> np.ndarray:
-        """(N,) bool: the centre is within range and inside the field of view."""
+        """(N,) bool: the centre (with ``radii_m``, any of the disc) is within range and
+        inside the field of view."""
         c = np.asarray(centres_m, float).reshape(-1, 2)
         dx, dy = c[:, 0] - x_m, c[:, 1] - y_m
         dist = np.hypot(dx, dy)
         bearing = np.abs(_wrap(np.arctan2(dy, dx) - heading_rad))
-        return (dist <= self.range_m) & ((bearing <= self.half_fov_rad) | (dist < 1e-9))
+        if self.radii_m is None:
+            return (dist <= self.range_m) & ((bearing <= self.half_fov_rad) | (dist < 1e-9))
+        r = self.radii_m
+        reach = np.arcsin(np.minimum(r / np.maximum(dist, 1e-12), 1.0))  # the disc's half angle
+        return (dist <= r) | ((dist - r <= self.range_m) & (bearing <= self.half_fov_rad + reach))
 
     def update(
         self, t_s: float, x_m: float, y_m: float, heading_rad: float, centres_m, velocities_m_s
@@ -232,7 +253,8 @@ class SensorMemory:
         for i in sorted(self._last):
             t_seen, p, v = self._last[i]
             age = t_s - t_seen
-            if age > self.memory_s + 1e-9:
+            keep = self.memory_s if self.memory_s.ndim == 0 else self.memory_s[i]
+            if age > keep + 1e-9:
                 del self._last[i]
                 continue
             known[i] = (p + v * age, v)

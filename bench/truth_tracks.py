@@ -9,7 +9,8 @@ A diagnostic, not a mode a user runs: the companion's obstacle map is bypassed i
   centre (the rest as the map has them): what the velocity estimate and the moving
   classification cost.
 * ``sector``: the truth of each obstacle while any of it is inside the sensor's sector and
-  range (seen from the companion's own pose estimate), exact position, radius and velocity;
+  range (seen from the companion's own pose estimate; the ORCA peer's
+  :class:`bench.orca_peer.SensorMemory`), exact position, radius and velocity;
   out of it, a static obstacle is kept where it was last seen, a moving one carried on at its
   last velocity for ``obstacles.moving_out_of_view_ttl_s`` and then forgotten, as the map
   does. What is left is the field of view: no noise, no segmentation, no tracking lag.
@@ -31,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import sys
 import time
 from multiprocessing import Pool
@@ -49,26 +49,14 @@ MODES = ("map", "velocity", "sector", "exact")
 _MATCH_M = 1.5  # velocity: a track is the true obstacle whose edge is this near its centre
 
 
-def _in_sector(pose, center, radius, range_m: float, fov_deg: float) -> bool:
-    """Does any of the disc lie inside the sector (range and half angle) seen from ``pose``?"""
-    dx, dy = center[0] - pose.x_m, center[1] - pose.y_m
-    d = math.hypot(dx, dy)
-    if d <= radius:
-        return True
-    if d - radius > range_m:
-        return False
-    off = math.atan2(dy, dx) - pose.heading_rad
-    off = abs(math.atan2(math.sin(off), math.cos(off)))
-    return off <= math.radians(0.5 * fov_deg) + math.asin(min(radius / d, 1.0))
-
-
 def truth_injector(scenario, mode: str, moving_ttl_s: float):
     """``inject`` for :func:`companion.simulate.run_simulation`: the map's answers replaced."""
+    from bench.orca_peer import SensorMemory
     from companion.estimate.obstacles import TrackedObstacle
     from sitl.world import ObstacleField
 
     world = ObstacleField(scenario.obstacles)
-    moving = [s.is_moving for s in scenario.obstacles]
+    moving = np.array([s.is_moving for s in scenario.obstacles], bool)
     radii = world.radii_m
 
     def inject_velocity(app):
@@ -94,43 +82,40 @@ def truth_injector(scenario, mode: str, moving_ttl_s: float):
         return inject_velocity
 
     def inject(app):
-        memory: dict[int, tuple[float, tuple, tuple]] = {}  # id -> (t seen, centre, velocity)
+        # what the ORCA peer's ``sensor`` mode knows, with the map's memory: a post kept
+        # where it was seen, a mover carried on for ``moving_ttl_s``
+        memory = SensorMemory(
+            scenario.sensor.range_m,
+            scenario.sensor.fov_deg,
+            np.where(moving, moving_ttl_s, np.inf),
+            radii_m=radii,
+        )
         first_seen: dict[int, float] = {}
 
         def obstacles(now_s: float):
             pos = world.positions_at(now_s)
             vel = world.velocities_at(now_s)
-            est = app.filter.predicted(now_s)
+            if mode == "exact":
+                known = {i: (pos[i], vel[i]) for i in range(len(world))}
+                last = dict.fromkeys(known, now_s)
+            else:
+                est = app.filter.predicted(now_s)
+                if not est.initialized:
+                    return []
+                known = memory.update(now_s, est.x_m, est.y_m, est.heading_rad, pos, vel)
+                last = memory.last_seen_s
             out = []
-            for i in range(len(world)):
-                c, v = (float(pos[i, 0]), float(pos[i, 1])), (float(vel[i, 0]), float(vel[i, 1]))
-                seen = mode == "exact" or (
-                    est.initialized
-                    and _in_sector(
-                        est, c, radii[i], scenario.sensor.range_m, scenario.sensor.fov_deg
-                    )
-                )
-                if seen:
-                    memory[i] = (now_s, c, v)
-                    first_seen.setdefault(i, now_s)
-                elif i in memory:
-                    t_seen, c0, v0 = memory[i]
-                    if moving[i] and now_s - t_seen > moving_ttl_s:
-                        del memory[i]
-                        continue
-                    dt = now_s - t_seen if moving[i] else 0.0
-                    c, v = (c0[0] + v0[0] * dt, c0[1] + v0[1] * dt), v0
-                else:
-                    continue
+            for i, (c, v) in sorted(known.items()):
+                first_seen.setdefault(i, now_s)
                 out.append(
                     TrackedObstacle(
                         track_id=i + 1,
-                        center_m=c,
+                        center_m=(float(c[0]), float(c[1])),
                         radius_m=float(radii[i]),
-                        velocity_m_s=v if moving[i] else (0.0, 0.0),
+                        velocity_m_s=(float(v[0]), float(v[1])) if moving[i] else (0.0, 0.0),
                         is_moving=bool(moving[i]),
                         first_seen_s=first_seen[i],
-                        last_seen_s=memory[i][0],
+                        last_seen_s=last[i],
                         n_hits=10,
                         center_sigma_m=0.0,
                         radius_sigma_m=0.0,

@@ -129,6 +129,36 @@ def test_sensor_memory_sector_extrapolation_and_forgetting():
     assert mem.ever_seen == {0, 1, 2}
 
 
+@pytest.mark.parametrize(
+    "center, radius, inside, why",
+    [
+        ((10.0, 0.0), 1.0, True, "straight ahead"),
+        ((-10.0, 0.0), 1.0, False, "behind"),
+        ((41.5, 0.0), 1.0, False, "its near side 40.5 m away: beyond the 40 m range"),
+        ((40.5, 0.0), 1.0, True, "its near side 39.5 m away"),
+        # 62 deg off the axis (the sector's edge is at 60): its edge reaches back
+        # asin(1 / 10) = 5.7 deg, inside
+        ((10 * math.cos(math.radians(62)), 10 * math.sin(math.radians(62))), 1.0, True, "edge"),
+        ((10 * math.cos(math.radians(70)), 10 * math.sin(math.radians(70))), 1.0, False, "70 deg"),
+        ((0.5, 0.0), 1.0, True, "over the sensor"),
+    ],
+)
+def test_sensor_memory_with_radii_counts_any_part_of_the_disc(center, radius, inside, why):
+    mem = SensorMemory(range_m=40.0, fov_deg=120.0, memory_s=3.0, radii_m=[radius])
+    assert mem.in_sector(0.0, 0.0, 0.0, [center]).tolist() == [inside], why
+
+
+def test_sensor_memory_keeps_each_obstacle_its_own_time():
+    # a post kept for ever, a mover 3 s: both seen at t = 0, then the sensor turns away
+    mem = SensorMemory(range_m=40.0, fov_deg=120.0, memory_s=[math.inf, 3.0])
+    centres, vels = np.array([[10.0, 0.0], [20.0, 0.0]]), np.array([[0.0, 0.0], [-1.0, 0.0]])
+    mem.update(0.0, 0.0, 0.0, 0.0, centres, vels)
+    known = mem.update(100.0, 0.0, 0.0, math.pi, centres, vels)
+    assert sorted(known) == [0]  # the mover, 100 s unseen, is forgotten; the post is not
+    assert known[0][0] == pytest.approx([10.0, 0.0])
+    assert mem.last_seen_s == {0: 0.0}
+
+
 def test_corridor_is_a_clockwise_bounding_polygon():
     poly = corridor_polygon([[0, 0], [100, 0], [100, 50]], [10.0, 8.0])
     assert not poly.exterior.is_ccw  # RVO2 keeps agents inside a clockwise polygon

@@ -1,4 +1,4 @@
-"""The truth-fed diagnostic of bench/truth_tracks.py: the sector test and what the planners get."""
+"""The truth-fed diagnostic of bench/truth_tracks.py: what the planners get in each mode."""
 
 from __future__ import annotations
 
@@ -13,30 +13,12 @@ ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from bench.truth_tracks import _in_sector, truth_injector  # noqa: E402
+from bench.truth_tracks import truth_injector  # noqa: E402
 from companion.mission.scenario import parse_scenario  # noqa: E402
 
 
 def _pose(x=0.0, y=0.0, heading_deg=0.0):
     return SimpleNamespace(x_m=x, y_m=y, heading_rad=math.radians(heading_deg), initialized=True)
-
-
-@pytest.mark.parametrize(
-    "center, radius, inside, why",
-    [
-        ((10.0, 0.0), 1.0, True, "straight ahead"),
-        ((-10.0, 0.0), 1.0, False, "behind"),
-        ((41.5, 0.0), 1.0, False, "its near side 40.5 m away: beyond the 40 m range"),
-        ((40.5, 0.0), 1.0, True, "its near side 39.5 m away"),
-        # 62 deg off the axis (the sector's edge is at 60): its edge reaches back
-        # asin(1 / 10) = 5.7 deg, inside
-        ((10 * math.cos(math.radians(62)), 10 * math.sin(math.radians(62))), 1.0, True, "edge"),
-        ((10 * math.cos(math.radians(70)), 10 * math.sin(math.radians(70))), 1.0, False, "70 deg"),
-        ((0.5, 0.0), 1.0, True, "over the sensor"),
-    ],
-)
-def test_in_sector(center, radius, inside, why):
-    assert _in_sector(_pose(), center, radius, 40.0, 120.0) is inside, why
 
 
 def _world():
@@ -53,7 +35,7 @@ def _world():
                     "center_m": [30.0, 2.0],
                     "velocity_m_s": [-2.0, 0.0],
                     "radius_m": 1.0,
-                },  # fmt: skip
+                },
             ],
         }
     )
