@@ -241,12 +241,26 @@ class SensorMemory:
         return (dist <= r) | ((dist - r <= self.range_m) & (bearing <= self.half_fov_rad + reach))
 
     def update(
-        self, t_s: float, x_m: float, y_m: float, heading_rad: float, centres_m, velocities_m_s
+        self,
+        t_s: float,
+        x_m: float,
+        y_m: float,
+        heading_rad: float,
+        centres_m,
+        velocities_m_s,
+        visible=None,
     ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
-        """Known obstacles at ``t_s``: index -> (position m, velocity m/s) as believed."""
+        """Known obstacles at ``t_s``: index -> (position m, velocity m/s) as believed.
+
+        ``visible``, optional (N,) bool: only these can be seen now (the rest are hidden,
+        behind another obstacle), whatever the sector says.
+        """
         centres = np.asarray(centres_m, float).reshape(-1, 2)
         vels = np.asarray(velocities_m_s, float).reshape(-1, 2)
-        for i in np.nonzero(self.in_sector(x_m, y_m, heading_rad, centres))[0].tolist():
+        seen = self.in_sector(x_m, y_m, heading_rad, centres)
+        if visible is not None:
+            seen &= np.asarray(visible, bool).reshape(-1)
+        for i in np.nonzero(seen)[0].tolist():
             self._last[i] = (t_s, centres[i].copy(), vels[i].copy())
             self.ever_seen.add(i)
         known: dict[int, tuple[np.ndarray, np.ndarray]] = {}

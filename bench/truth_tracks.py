@@ -8,19 +8,29 @@ A diagnostic, not a mode a user runs: the companion's obstacle map is bypassed i
   velocity and moving / static of the true obstacle whose edge is within 1.5 m of its
   centre (the rest as the map has them): what the velocity estimate and the moving
   classification cost.
+* ``classify``: as ``velocity``, but only moving / static is the truth's (each track keeps
+  the map's velocity estimate, and the static planner sees a true mover's track as moving
+  from its first scan): what the delay to "moving", and the wall pieces taken for movers,
+  cost.
+* ``speed``: as ``velocity``, but only the velocity of the tracks the map calls moving is
+  the truth's (moving / static as the map has it): what the velocity error costs.
 * ``sector``: the truth of each obstacle while any of it is inside the sensor's sector and
   range (seen from the companion's own pose estimate; the ORCA peer's
   :class:`bench.orca_peer.SensorMemory`), exact position, radius and velocity;
   out of it, a static obstacle is kept where it was last seen, a moving one carried on at its
   last velocity for ``obstacles.moving_out_of_view_ttl_s`` and then forgotten, as the map
   does. What is left is the field of view: no noise, no segmentation, no tracking lag.
+* ``visible``: as ``sector``, but an obstacle counts as seen only in a scan that has a
+  return from it (a return within 0.25 m of its edge): hidden behind a post or another
+  mover, it is not seen, as the sensor would not see it. What is left is what the
+  sensor can see at all.
 * ``exact``: every obstacle, everywhere, at every step (the knowledge ORCA's ``orca-exact``
   peer has in bench/avoid.py). A moving obstacle is moving from the start.
 
 Obstacles of the scenario's ``moving`` kinds are ``is_moving`` at their true speed; the
 others are static. Collisions of ``exact`` are the decision layer's alone.
 
-    python bench/truth_tracks.py [--jobs 2] [--modes map,velocity,sector,exact] [--seed S]
+    python bench/truth_tracks.py [--jobs 2] [--modes map,velocity,classify,speed,sector,visible,exact] [--seed S]
                                  [--moving-ttl-s T] [--no-write]
 
 Runs the held-out worlds of bench/heldout.py (generated into out/heldout if missing) at
@@ -32,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import sys
 import time
 from multiprocessing import Pool
@@ -45,7 +56,8 @@ import numpy as np  # noqa: E402
 
 from bench._results import markdown_table, write_section  # noqa: E402
 
-MODES = ("map", "velocity", "sector", "exact")
+MODES = ("map", "velocity", "classify", "speed", "sector", "visible", "exact")
+_HIT_M = 0.25  # visible: a return this near an obstacle's edge is a return from it
 _MATCH_M = 1.5  # velocity: a track is the true obstacle whose edge is this near its centre
 
 
@@ -73,12 +85,17 @@ def truth_injector(scenario, mode: str, moving_ttl_s: float):
                     out.append(o)  # nothing true there: the map's own
                     continue
                 v = (float(vel[i, 0]), float(vel[i, 1])) if moving[i] else (0.0, 0.0)
-                out.append(dataclasses.replace(o, velocity_m_s=v, is_moving=bool(moving[i])))
+                if mode == "classify":
+                    out.append(dataclasses.replace(o, is_moving=bool(moving[i])))
+                elif mode == "speed":
+                    out.append(dataclasses.replace(o, velocity_m_s=v) if o.is_moving else o)
+                else:
+                    out.append(dataclasses.replace(o, velocity_m_s=v, is_moving=bool(moving[i])))
             return out
 
         app.obstacle_map.obstacles = obstacles
 
-    if mode == "velocity":
+    if mode in ("velocity", "classify", "speed"):
         return inject_velocity
 
     def inject(app):
@@ -91,6 +108,22 @@ def truth_injector(scenario, mode: str, moving_ttl_s: float):
             radii_m=radii,
         )
         first_seen: dict[int, float] = {}
+        seen_now = {"t_s": -math.inf, "mask": np.zeros(len(world), bool)}
+        if mode == "visible":
+            fold = app.obstacle_map.update
+
+            def update(points, **kw):
+                # which obstacles the scan has a return from (at the scan's own time)
+                hits = points.hits_m
+                mask = np.zeros(len(world), bool)
+                if hits.shape[0] and len(world):
+                    c = world.positions_at(points.t_s)
+                    d = np.hypot(hits[:, None, 0] - c[None, :, 0], hits[:, None, 1] - c[None, :, 1])
+                    mask = (np.abs(d - radii[None, :]) <= _HIT_M).any(axis=0)
+                seen_now.update(t_s=float(points.t_s), mask=mask)
+                return fold(points, **kw)
+
+            app.obstacle_map.update = update
 
         def obstacles(now_s: float):
             pos = world.positions_at(now_s)
@@ -102,7 +135,14 @@ def truth_injector(scenario, mode: str, moving_ttl_s: float):
                 est = app.filter.predicted(now_s)
                 if not est.initialized:
                     return []
-                known = memory.update(now_s, est.x_m, est.y_m, est.heading_rad, pos, vel)
+                visible = None
+                if mode == "visible":
+                    # the latest scan's returns (none yet, or none for a while: nothing seen)
+                    fresh = now_s - seen_now["t_s"] <= 0.25
+                    visible = seen_now["mask"] if fresh else np.zeros(len(world), bool)
+                known = memory.update(
+                    now_s, est.x_m, est.y_m, est.heading_rad, pos, vel, visible=visible
+                )
                 last = memory.last_seen_s
             out = []
             for i, (c, v) in sorted(known.items()):

@@ -159,6 +159,16 @@ def test_sensor_memory_keeps_each_obstacle_its_own_time():
     assert mem.last_seen_s == {0: 0.0}
 
 
+def test_sensor_memory_sees_only_the_visible_ones_in_the_sector():
+    # both ahead in the sector; only the second visible (the first hidden behind it)
+    mem = SensorMemory(range_m=40.0, fov_deg=120.0, memory_s=3.0)
+    centres, vels = np.array([[20.0, 0.0], [10.0, 0.0]]), np.zeros((2, 2))
+    assert sorted(mem.update(0.0, 0.0, 0.0, 0.0, centres, vels, visible=[False, True])) == [1]
+    # visible does not reach out of the sector: behind the vehicle it is still unseen
+    assert sorted(mem.update(1.0, 0.0, 0.0, math.pi, centres, vels, visible=[True, True])) == [1]
+    assert sorted(mem.update(2.0, 0.0, 0.0, 0.0, centres, vels)) == [0, 1]  # no mask: sector
+
+
 def test_corridor_is_a_clockwise_bounding_polygon():
     poly = corridor_polygon([[0, 0], [100, 0], [100, 50]], [10.0, 8.0])
     assert not poly.exterior.is_ccw  # RVO2 keeps agents inside a clockwise polygon

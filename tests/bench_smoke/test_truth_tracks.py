@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -43,7 +44,7 @@ def _world():
 
 def _app(pose):
     app = SimpleNamespace(filter=SimpleNamespace(predicted=lambda t: pose.value))
-    app.obstacle_map = SimpleNamespace(obstacles=None)
+    app.obstacle_map = SimpleNamespace(obstacles=None, update=lambda points, **kw: "folded")
     return app
 
 
@@ -77,7 +78,31 @@ def test_sector_keeps_a_mover_out_of_view_for_the_ttl_at_its_last_velocity():
     assert gone[1].center_m == pytest.approx((-20.0, 0.0))
 
 
-def test_velocity_keeps_the_maps_tracks_and_gives_them_the_true_motion():
+def test_visible_sees_only_what_a_scan_has_a_return_from():
+    pose = SimpleNamespace(value=_pose())
+    app = _app(pose)
+    truth_injector(_world(), "visible", 3.0)(app)
+    assert list(app.obstacle_map.obstacles(0.0)) == []  # no scan yet: nothing seen
+
+    def scan(t_s, *hits):
+        points = SimpleNamespace(t_s=t_s, hits_m=np.array(hits, float).reshape(-1, 2))
+        assert app.obstacle_map.update(points, position_sigma_m=0.1) == "folded"  # still folded
+
+    # in the sector, but the scan's only return is from somewhere else: hidden
+    scan(0.0, (10.0, -5.0))
+    assert list(app.obstacle_map.obstacles(0.05)) == []
+    # a return 0.1 m beyond the mover's near edge (at t = 0.1 its centre is at (29.8, 2))
+    scan(0.1, (28.9, 2.0))
+    got = {o.track_id: o for o in app.obstacle_map.obstacles(0.1)}
+    assert set(got) == {2} and got[2].center_m == pytest.approx((29.8, 2.0))
+    # hidden from then on: carried on at its velocity for the 3 s, then forgotten
+    scan(2.0, (10.0, -5.0))
+    assert app.obstacle_map.obstacles(2.0)[0].center_m == pytest.approx((26.0, 2.0))
+    scan(3.2, (10.0, -5.0))
+    assert list(app.obstacle_map.obstacles(3.2)) == []
+
+
+def _own_tracks():
     from companion.estimate.obstacles import TrackedObstacle
 
     def track(tid, center, velocity, moving):
@@ -98,14 +123,41 @@ def test_velocity_keeps_the_maps_tracks_and_gives_them_the_true_motion():
         track(4, (-19.5, 0.4), (0.8, 0.1), True),  # the post, believed moving
         track(5, (20.5, 2.5), (-1.2, 0.6), True),  # the mover (truly at (20, 2) at t = 5)
         track(6, (0.0, -8.0), (0.0, 0.0), False),  # nothing true there
+        track(7, (21.0, 1.5), (-1.5, 0.2), False),  # the mover, believed static
     ]
+    return own
+
+
+def _injected(mode):
+    own = _own_tracks()
     app = _app(SimpleNamespace(value=_pose()))
     app.obstacle_map.obstacles = lambda t: own
-    truth_injector(_world(), "velocity", 3.0)(app)
-    got = {o.track_id: o for o in app.obstacle_map.obstacles(5.0)}
-    assert set(got) == {4, 5, 6}
+    truth_injector(_world(), mode, 3.0)(app)
+    return own, {o.track_id: o for o in app.obstacle_map.obstacles(5.0)}
+
+
+def test_velocity_keeps_the_maps_tracks_and_gives_them_the_true_motion():
+    own, got = _injected("velocity")
+    assert set(got) == {4, 5, 6, 7}
     assert got[4].center_m == (-19.5, 0.4)  # where the map has it
     assert got[4].velocity_m_s == (0.0, 0.0) and not got[4].is_moving
     assert got[5].center_m == (20.5, 2.5)
     assert got[5].velocity_m_s == pytest.approx((-2.0, 0.0)) and got[5].is_moving
+    assert got[6] is own[2]
+    assert got[7].velocity_m_s == pytest.approx((-2.0, 0.0)) and got[7].is_moving
+
+
+def test_classify_gives_only_moving_or_static():
+    own, got = _injected("classify")
+    assert not got[4].is_moving and got[4].velocity_m_s == (0.8, 0.1)  # the map's
+    assert got[5].is_moving and got[5].velocity_m_s == (-1.2, 0.6)
+    assert got[7].is_moving and got[7].velocity_m_s == (-1.5, 0.2)  # moving from now
+    assert got[6] is own[2]
+
+
+def test_speed_gives_only_the_velocity_of_the_tracks_the_map_calls_moving():
+    own, got = _injected("speed")
+    assert got[4].is_moving and got[4].velocity_m_s == (0.0, 0.0)  # the post: at rest
+    assert got[5].is_moving and got[5].velocity_m_s == pytest.approx((-2.0, 0.0))
+    assert got[7] is own[3]  # static to the map: as it has it
     assert got[6] is own[2]
