@@ -30,8 +30,8 @@ A diagnostic, not a mode a user runs: the companion's obstacle map is bypassed i
 Obstacles of the scenario's ``moving`` kinds are ``is_moving`` at their true speed; the
 others are static. Collisions of ``exact`` are the decision layer's alone.
 
-    python bench/truth_tracks.py [--jobs 2] [--modes map,velocity,classify,speed,sector,visible,exact] [--seed S]
-                                 [--moving-ttl-s T] [--no-write]
+    python bench/truth_tracks.py [--jobs 2] [--seed S] [--moving-ttl-s T] [--no-write]
+                                 [--modes map,velocity,classify,speed,sector,visible,exact]
 
 Runs the held-out worlds of bench/heldout.py (generated into out/heldout if missing) at
 each world's own simulator seed (``--seed`` for another); prints per class and writes the
