@@ -14,7 +14,7 @@ mover's radius + 2 m of the mover's true centre):
 * the delay from first sight to "moving", p50 and p90, s;
 * the RMS error of the tracks' velocity while judged moving, p50 and p90 over movers, m/s;
 * phantom movers: track-seconds per run of tracks judged moving with no true mover
-  within its radius + 2 m (pieces of walls of posts, mostly), s.
+  within its radius + 2 m (the report's ``phantom_moving_track_s``), s.
 
     python bench/tracker_quality.py [--jobs 2] [--seed S] [--set SEC.FIELD=VALUE]
                                     [--no-write]
@@ -38,48 +38,9 @@ import numpy as np  # noqa: E402
 
 from bench._results import markdown_table, write_section  # noqa: E402
 
-_GATE_M = 2.0  # as companion.simulate's mover statistics
-
-
-class PhantomClock:
-    """Track-seconds of moving tracks with no true mover near them.
-
-    Called with each step's time and tracks; the time since the previous call counts
-    for each phantom of the previous call (so one call per distinct time).
-    """
-
-    def __init__(self, positions_at, radii_m, moving):
-        self.positions_at = positions_at
-        self.radii_m = np.asarray(radii_m, float)
-        self.moving = np.asarray(moving, bool)
-        self.track_s = 0.0
-        self._last: tuple[float, int] | None = None
-
-    def phantoms(self, t_s: float, tracks) -> int:
-        """How many of ``tracks`` are judged moving with no true mover within its radius
-        plus 2 m of their centre at ``t_s``."""
-        mine = [o for o in tracks if o.is_moving]
-        if not mine:
-            return 0
-        if not self.moving.any():
-            return len(mine)
-        pos = self.positions_at(t_s)[self.moving]
-        reach = self.radii_m[self.moving] + _GATE_M
-        c = np.array([o.center_m for o in mine], float)
-        d = np.hypot(c[:, None, 0] - pos[None, :, 0], c[:, None, 1] - pos[None, :, 1])
-        return int((~(d <= reach[None, :]).any(axis=1)).sum())
-
-    def observe(self, t_s: float, tracks) -> None:
-        if self._last is not None:
-            t0, n0 = self._last
-            if t_s <= t0:
-                return
-            self.track_s += n0 * (t_s - t0)
-        self._last = (t_s, self.phantoms(t_s, tracks))
-
 
 def run_one(job: tuple[str, str, int | None, list]) -> dict:
-    """One hybrid run of a world: the map's mover statistics and its phantom movers."""
+    """One hybrid run of a world: the report's mover statistics and phantom movers."""
     set_name, path, seed, sets = job
     import logging
 
@@ -87,32 +48,15 @@ def run_one(job: tuple[str, str, int | None, list]) -> dict:
     from companion.mission.scenario import load_scenario
     from companion.runs.sweep import override_configs
     from companion.simulate import run_simulation
-    from sitl.world import ObstacleField
 
     scenario = load_scenario(path)
     config = override_configs(sets)[0][1]
-    world = ObstacleField(scenario.obstacles)
-    clock = PhantomClock(
-        world.positions_at, world.radii_m, [s.is_moving for s in scenario.obstacles]
-    )
-
-    def inject(app):
-        own = app.obstacle_map.obstacles
-
-        def obstacles(now_s: float, **kw):
-            out = own(now_s, **kw)
-            if not kw:
-                clock.observe(now_s, out)
-            return out
-
-        app.obstacle_map.obstacles = obstacles
-
-    rep = run_simulation(scenario, config, seed=seed, inject=inject).report
+    rep = run_simulation(scenario, config, seed=seed).report
     return {
         "set": set_name,
         "name": scenario.name,
         "movers": rep["moving_obstacles"],
-        "phantom_s": clock.track_s,
+        "phantom_s": rep["phantom_moving_track_s"],
         "collisions": int(rep["collisions"]),
     }
 

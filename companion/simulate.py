@@ -258,6 +258,7 @@ def _run(sim, app, scenario, config, avoidance, physics_dt_s, time_limit_s, sett
         },
         "planner_share": {k: round(v / max(sum(drove.values()), 1), 4) for k, v in drove.items()},
         "moving_obstacles": movers.report(),
+        "phantom_moving_track_s": round(movers.phantom_s, 6),
         "truth": truth_report,
         "last_stop_reason": app.last_decision.stop_reason if app.last_decision else None,
         "faults": dict(app.faults),
@@ -323,7 +324,9 @@ class _MoverStats:
     plus ``gate_m`` of the mover's true centre (the nearest such mover). Per mover:
     when it was first seen (the first such track's ``first_seen_s``), the first time
     a track of it was judged moving, the delay between them, and the RMS error of
-    the tracks' velocity while judged moving.
+    the tracks' velocity while judged moving. Per run, ``phantom_s``: the
+    track-seconds of tracks judged moving that are no mover's (each observation's
+    phantoms count until the next observation).
     """
 
     def __init__(self, scenario: Scenario, gate_m: float = 2.0):
@@ -332,20 +335,34 @@ class _MoverStats:
         self.first_seen: dict[int, float] = {}
         self.moving_at: dict[int, float] = {}
         self.err2: dict[int, list[float]] = {}
+        self.phantom_s = 0.0
+        self._phantoms: tuple[float, int] | None = None  # (time, count) last observed
         self._last = None
 
     def observe(self, t_s: float, tracks) -> None:
-        if not self.specs or not tracks:
+        if self._phantoms is not None:
+            t0, n0 = self._phantoms
+            self.phantom_s += n0 * max(t_s - t0, 0.0)
+        self._phantoms = (t_s, 0)
+        if not tracks:
+            return
+        if not self.specs:
+            self._phantoms = (t_s, sum(tr.is_moving for tr in tracks))
             return
         if tracks is self._last and not any(tr.is_moving for tr in tracks):
             return
         self._last = tracks
         pos = np.array([o.position_at(t_s) for _, o in self.specs], float)
         rad = np.array([o.radius_m for _, o in self.specs], float)
+        phantoms = 0
         for tr in tracks:
             d = np.hypot(pos[:, 0] - tr.center_m[0], pos[:, 1] - tr.center_m[1])
+            near = d <= rad + self.gate_m
+            if not near.any():
+                phantoms += tr.is_moving  # no mover's
+                continue
             k = int(np.argmin(d))
-            if d[k] > rad[k] + self.gate_m:
+            if not near[k]:
                 continue
             i, spec = self.specs[k]
             self.first_seen[i] = min(self.first_seen.get(i, math.inf), tr.first_seen_s)
@@ -354,6 +371,7 @@ class _MoverStats:
                 vx, vy = spec.velocity_at(t_s)
                 e2 = (tr.velocity_m_s[0] - vx) ** 2 + (tr.velocity_m_s[1] - vy) ** 2
                 self.err2.setdefault(i, []).append(e2)
+        self._phantoms = (t_s, phantoms)
 
     def report(self) -> list[dict]:
         out = []
