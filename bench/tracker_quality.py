@@ -17,7 +17,7 @@ mover's radius + 2 m of the mover's true centre):
   within its radius + 2 m (the report's ``phantom_moving_track_s``), s.
 
     python bench/tracker_quality.py [--jobs 2] [--seed S] [--set SEC.FIELD=VALUE]
-                                    [--no-write]
+                                    [--classes orbiter,fig19] [--no-write]
 
 Writes the section "Tracker quality" of bench/RESULTS.md unless ``--no-write``.
 """
@@ -105,6 +105,19 @@ def table(rows: list[dict]) -> str:
     return markdown_table(headers, body)
 
 
+def of_classes(worlds: list[tuple[str, Path]], classes: str) -> list[tuple[str, Path]]:
+    """The worlds (set, path) of the comma-separated ``classes`` ("": all of them)."""
+    from bench.moving import class_of
+
+    if not classes:
+        return worlds
+    keep = set(classes.split(","))
+    unknown = keep - {class_of(p.stem) for _, p in worlds}
+    if unknown:
+        raise SystemExit(f"--classes: no held-out world of class {', '.join(sorted(unknown))}")
+    return [(s, p) for s, p in worlds if class_of(p.stem) in keep]
+
+
 def main(argv=None) -> int:
     from bench.heldout import AVOID_SECTION, GEN_SEEDS, _parse_sets, world_sets
 
@@ -113,10 +126,14 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=None, help="simulator seed (default: each world's)")
     ap.add_argument("--cache", type=Path, default=REPO / "out" / "heldout")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
+    ap.add_argument(
+        "--classes", default="", help="comma-separated classes only (e.g. orbiter,fig19)"
+    )
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args(argv)
     sets = _parse_sets(args.set)
     worlds = world_sets(args.cache, GEN_SEEDS, 40, 30)
+    worlds = of_classes(worlds, args.classes)
     jobs = [(s, str(p), args.seed, sets) for s, p in worlds]
     t0 = time.perf_counter()
     with Pool(args.jobs) as pool:
@@ -129,7 +146,7 @@ def main(argv=None) -> int:
         + f"; {len(rows)} runs in {wall:.0f} s wall on {args.jobs} processes "
         f"({sum(r['collisions'] > 0 for r in rows)} of them collided)."
     )
-    if args.no_write:
+    if args.no_write or args.classes:  # a subset is never written as the section
         print(body)
     else:
         write_section(

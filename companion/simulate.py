@@ -24,6 +24,7 @@ import math
 import time
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from companion.app import Companion
 from companion.config import Config
@@ -320,8 +321,13 @@ def _vo_snapshot(app: Companion, sim: Simulator, scenario: Scenario, config, t: 
 class _MoverStats:
     """How well the map tracked each moving obstacle, against the simulator's truth.
 
-    A track is taken for a mover when its centre lies within the mover's radius
-    plus ``gate_m`` of the mover's true centre (the nearest such mover). Per mover:
+    Tracks are matched to movers one to one at each observation, as multi-object
+    tracking scores are (CLEAR MOT): a track may be a mover's when its centre lies
+    within the mover's radius plus ``gate_m`` of the mover's true centre; a track
+    keeps the mover it was matched to while it stays within that gate and no other
+    track has taken it, and the rest are matched by least total distance. So where
+    movers pass near each other, one mover's track is not counted for its neighbour,
+    and a mover seen as two tracks counts one of them. Per mover:
     when it was first seen (the first such track's ``first_seen_s``), the first time
     a track of it was judged moving, the delay between them, and the RMS error of
     the tracks' velocity while judged moving. Per run, ``phantom_s``: the
@@ -338,6 +344,7 @@ class _MoverStats:
         self.phantom_s = 0.0
         self._phantoms: tuple[float, int] | None = None  # (time, count) last observed
         self._last = None
+        self._owner: dict[int, int] = {}  # track id -> the mover row it was matched to
 
     def observe(self, t_s: float, tracks) -> None:
         if self._phantoms is not None:
@@ -354,16 +361,26 @@ class _MoverStats:
         self._last = tracks
         pos = np.array([o.position_at(t_s) for _, o in self.specs], float)
         rad = np.array([o.radius_m for _, o in self.specs], float)
-        phantoms = 0
-        for tr in tracks:
-            d = np.hypot(pos[:, 0] - tr.center_m[0], pos[:, 1] - tr.center_m[1])
-            near = d <= rad + self.gate_m
-            if not near.any():
-                phantoms += tr.is_moving  # no mover's
-                continue
-            k = int(np.argmin(d))
-            if not near[k]:
-                continue
+        xy = np.array([tr.center_m for tr in tracks], float)
+        d = np.hypot(xy[:, None, 0] - pos[None, :, 0], xy[:, None, 1] - pos[None, :, 1])
+        near = d <= rad[None, :] + self.gate_m  # (tracks, movers)
+        alone = ~near.any(axis=1)  # near no mover
+        phantoms = sum(tr.is_moving for tr, a in zip(tracks, alone.tolist(), strict=True) if a)
+        match: dict[int, int] = {}  # track row -> mover row
+        for j, tr in enumerate(tracks):  # kept: a track stays its mover's while near it
+            k = self._owner.get(tr.track_id)
+            if k is not None and near[j, k] and k not in match.values():
+                match[j] = k
+        rows = [j for j in range(len(tracks)) if j not in match and near[j].any()]
+        cols = [k for k in range(len(self.specs)) if k not in match.values()]
+        if rows and cols:
+            sub = np.where(near[np.ix_(rows, cols)], d[np.ix_(rows, cols)], 1e9)
+            for r, c in zip(*linear_sum_assignment(sub), strict=True):
+                if sub[r, c] < 1e9:
+                    match[rows[r]] = cols[c]
+        for j, k in match.items():
+            tr = tracks[j]
+            self._owner[tr.track_id] = k
             i, spec = self.specs[k]
             self.first_seen[i] = min(self.first_seen.get(i, math.inf), tr.first_seen_s)
             if tr.is_moving:

@@ -9,7 +9,9 @@ ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from bench.tracker_quality import table  # noqa: E402
+import pytest  # noqa: E402
+
+from bench.tracker_quality import of_classes, table  # noqa: E402
 
 
 def test_table_takes_shares_and_percentiles_over_the_movers():
@@ -22,3 +24,11 @@ def test_table_takes_shares_and_percentiles_over_the_movers():
     text = table(rows)
     # 3 movers, 2 seen (67 %), 1 of those judged moving (50 %); 3 s of phantoms
     assert "| pinch | 1 | 3 | 67% | 50% | 0.5 | 0.5 | 0.2 | 0.2 | 3 |" in text
+
+
+def test_classes_pick_their_worlds_and_an_unknown_class_is_refused():
+    worlds = [("s7", Path(f"moving-{c}-000.toml")) for c in ("orbiter", "pinch", "fig19")]
+    assert of_classes(worlds, "") == worlds
+    assert of_classes(worlds, "fig19,orbiter") == [worlds[0], worlds[2]]
+    with pytest.raises(SystemExit, match="orbitr"):
+        of_classes(worlds, "orbitr")

@@ -1,4 +1,5 @@
-"""The run report's mover statistics (companion.simulate._MoverStats): phantom movers."""
+"""The run report's mover statistics (companion.simulate._MoverStats): the one-to-one
+matching of tracks to movers, and phantom movers."""
 
 from __future__ import annotations
 
@@ -18,9 +19,56 @@ def _obstacle(moving, at, radius=1.0, velocity=(0.0, 0.0)):
     )
 
 
-def _track(x, y, moving=True):
+def _track(x, y, moving=True, track_id=0, velocity=(1.0, 0.0), first_seen=0.0):
     return SimpleNamespace(
-        center_m=(x, y), is_moving=moving, first_seen_s=0.0, velocity_m_s=(1.0, 0.0)
+        track_id=track_id,
+        center_m=(x, y),
+        is_moving=moving,
+        first_seen_s=first_seen,
+        velocity_m_s=velocity,
+    )
+
+
+def _two_movers():
+    # A (radius 1) at (0, 0) going east, B (radius 1) at (3, 0) going west, 1 m/s each
+    # (held in place: only the matching is tested)
+    return SimpleNamespace(
+        obstacles=[
+            _obstacle(True, lambda t: (0.0, 0.0), velocity=(1.0, 0.0)),
+            _obstacle(True, lambda t: (3.0, 0.0), velocity=(-1.0, 0.0)),
+        ]
+    )
+
+
+def test_tracks_are_matched_to_movers_one_to_one_by_least_total_distance():
+    stats = _MoverStats(_two_movers())
+    # both tracks are nearest A (1.0 and 1.4 m, against 2.0 and 1.6 m from B), but
+    # one to one, A's is the first and B's the second: 1.0 + 1.6 < 2.0 + 1.4
+    a = _track(1.0, 0.0, track_id=1, velocity=(1.0, 0.0))
+    b = _track(1.4, 0.0, track_id=2, velocity=(-1.0, 0.0), first_seen=0.5)
+    stats.observe(1.0, (a, b))
+    rep = stats.report()
+    assert [r["velocity_error_rms_m_s"] for r in rep] == [0.0, 0.0]
+    assert [r["first_seen_s"] for r in rep] == [0.0, 0.5]
+
+
+def test_a_track_keeps_its_mover_while_it_stays_near_it():
+    stats = _MoverStats(_two_movers())
+    a = _track(0.2, 0.0, track_id=1, velocity=(1.0, 0.0))
+    b = _track(2.9, 0.0, track_id=2, velocity=(-1.0, 0.0))
+    stats.observe(0.0, (a, b))
+    # A's track drifts to 1.6 m from A, 1.4 m from B, and B's to 2.9 m from B, 0.1 m
+    # from A: each still within its own mover's 1 + 2 m, so each stays its own
+    # (least total distance alone would swap them: 1.4 + 0.1 < 1.6 + 2.9)
+    a = _track(1.6, 0.0, track_id=1, velocity=(1.0, 0.0))
+    b = _track(0.1, 0.0, track_id=2, velocity=(-1.0, 0.0))
+    stats.observe(0.5, (a, b))
+    assert [r["velocity_error_rms_m_s"] for r in stats.report()] == [0.0, 0.0]
+    # a third track near A once A's is gone takes A: a new match
+    c = _track(0.5, 0.0, track_id=3, velocity=(0.0, 0.0))
+    stats.observe(1.0, (c,))
+    assert stats.report()[0]["velocity_error_rms_m_s"] == pytest.approx(
+        (2 * 0.0 + 1.0) ** 0.5 / 3**0.5  # errors 0, 0, 1 m/s
     )
 
 
