@@ -43,7 +43,12 @@ Three steps per scan (:meth:`ObstacleMap.update`):
    reach the path).
 3. **Track** (:class:`ObstacleMap`): each track is a constant-velocity Kalman
    filter on the centre (white acceleration noise ``track_accel_noise_m_s2``)
-   plus a slowly adapting radius estimate. Clusters are associated to the
+   plus a slowly adapting radius estimate. A moving track also carries a turn
+   rate, the smoothed rate of change of its velocity's heading (time constant
+   ``turn_rate_time_constant_s``, at most ``max_turn_rate_rad_s``): it is
+   predicted along the arc of that rate (a coordinated turn, velocity rotating
+   with it), so an orbiter that leaves the sensor's view is carried on round its
+   circle, not straight off it, and is found again where it comes back into view. Clusters are associated to the
    predicted tracks one-to-one by least total distance
    (``scipy.optimize.linear_sum_assignment`` on the squared Mahalanobis
    distance of the centre innovation), gated at ``association_gate_m`` and
@@ -177,9 +182,40 @@ class ObstacleMapParams:
     )
     track_accel_noise_m_s2: float = param(
         0.5,
-        doc="white acceleration noise of the constant-velocity track model",
+        doc="white acceleration noise of the track model (constant velocity, or a "
+        "coordinated turn at a moving track's turn rate)",
         unit="m/s^2",
         ge=0,
+    )
+    max_turn_rate_rad_s: float = param(
+        1.0,
+        doc="largest turn rate a moving track is predicted with (0: every track is "
+        "predicted straight, at constant velocity)",
+        unit="rad/s",
+        ge=0,
+    )
+    min_turn_rate_rad_s: float = param(
+        0.15,
+        doc="a moving track whose turn rate is smaller than this is predicted straight: "
+        "a straight mover's heading wanders a little, and over seconds out of view a "
+        "small false turn rate carries it off its line",
+        unit="rad/s",
+        ge=0,
+    )
+    turn_rate_time_constant_s: float = param(
+        1.0,
+        doc="time constant of the smoothing of a moving track's turn rate (the rate of "
+        "change of its velocity's heading between updates)",
+        unit="s",
+        gt=0,
+    )
+    turn_rate_heading_sigma_rad: float = param(
+        0.15,
+        doc="a moving track's turn rate is learned only while the heading of its velocity "
+        "is known to within this 1-sigma (velocity sigma / speed): not while a new "
+        "track's velocity still swings towards its value",
+        unit="rad",
+        gt=0,
     )
     initial_speed_sigma_m_s: float = param(
         2.0, doc="velocity uncertainty of a new track (each axis)", unit="m/s", gt=0
@@ -248,6 +284,13 @@ class ObstacleMapParams:
                 "max_radius_m",
                 f"must be > min_radius_m ({self.min_radius_m:g} m), got {self.max_radius_m:g}",
             )
+        if 0.0 < self.max_turn_rate_rad_s < self.min_turn_rate_rad_s:
+            raise SettingsError(
+                "min_turn_rate_rad_s",
+                f"must be <= max_turn_rate_rad_s ({self.max_turn_rate_rad_s:g} rad/s) "
+                "(max_turn_rate_rad_s = 0 turns the turn rate off), "
+                f"got {self.min_turn_rate_rad_s:g}",
+            )
         if self.stationary_speed_m_s > self.moving_speed_m_s:
             raise SettingsError(
                 "stationary_speed_m_s",
@@ -302,7 +345,7 @@ class TrackedObstacle:
     ----------
     track_id : stable identifier of the track
     center_m : (east, north) centre at the requested time, m (extrapolated
-        with the velocity when moving)
+        with the velocity, along the turn rate's arc, when moving)
     radius_m : radius, m
     velocity_m_s : (east, north) estimated velocity, m/s
     is_moving : the tracker judges it moving (hysteresis, see module notes)
@@ -311,6 +354,8 @@ class TrackedObstacle:
     center_sigma_m : worst-direction 1-sigma of the centre, m
     radius_sigma_m : 1-sigma of the radius, m
     moving_since_s : first time the track turned moving, s (None: never)
+    turn_rate_rad_s : rate of turn of the velocity (counter-clockwise positive) that
+        the track is predicted with, rad/s (0: straight; always 0 when static)
     """
 
     track_id: int
@@ -324,6 +369,7 @@ class TrackedObstacle:
     center_sigma_m: float
     radius_sigma_m: float
     moving_since_s: float | None = None
+    turn_rate_rad_s: float = 0.0
 
     @property
     def speed_m_s(self) -> float:
@@ -785,7 +831,7 @@ def _solve_circles(pts, w, o, edges, r_prior, s_prior, c0, params: ObstacleMapPa
 _MAP_STATE = frozenset(
     {
         "_tracks", "_next_id", "_t_s", "last_fits", "_x", "_P", "_ids", "_t", "_rad", "_seen",
-        "_moving", "_alive", "_slot_track", "_free",
+        "_moving", "_alive", "_slot_track", "_free", "_w", "_wf",
     }
 )  # fmt: skip
 _TRACK_VARS = "tracks' attributes"  # checkpoint key of the saved attributes of each track
@@ -811,20 +857,30 @@ class _Track:
     anchor_m: tuple[float, float] | None = None
     unseen_in_view_s: float = 0.0
     last_in_view_s: float | None = None
+    # of its velocity, counter-clockwise positive: smoothed, and predicted with (0
+    # below min_turn_rate_rad_s), rad/s
+    turn_rate_mean_rad_s: float = 0.0
+    turn_rate_rad_s: float = 0.0
     slot: int = -1  # row in the map's arrays
     report: TrackedObstacle | None = None  # as reported at its own time t_s
 
     def predicted(self, t_s: float, q: float) -> tuple[np.ndarray, np.ndarray]:
-        """State and covariance at ``t_s`` (constant velocity, white acceleration ``q``)."""
+        """State and covariance at ``t_s`` (coordinated turn at the track's turn rate,
+        constant velocity when 0; white acceleration ``q``)."""
         dt = t_s - self.t_s
         if dt <= 0.0:
             return self.x, self.P
-        x = self.x.copy()
-        x[:2] += dt * x[2:]
-        # F P F^T with F = [[I, dt I], [0, I]]: rows, then columns
-        P = self.P.copy()
-        P[:2] += dt * P[2:]
-        P[:, :2] += dt * P[:, 2:]
+        # one track (every control step, per moving track): scalars, not _propagate
+        w = self.turn_rate_rad_s
+        F = np.eye(4)
+        if w == 0.0:
+            F[0, 2] = F[1, 3] = dt
+        else:
+            s, c = math.sin(w * dt), math.cos(w * dt)
+            F[:2, 2:] = ((s / w, -(1.0 - c) / w), ((1.0 - c) / w, s / w))
+            F[2:, 2:] = ((c, -s), (s, c))
+        x = F @ self.x
+        P = F @ self.P @ F.T
         q2 = q * q
         a, b, c = q2 * dt**3 / 3.0, q2 * dt**2 / 2.0, q2 * dt
         P[0, 0] += a
@@ -836,6 +892,71 @@ class _Track:
         P[2, 2] += c
         P[3, 3] += c
         return x, P
+
+
+def _turn_matrices(dt: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each (``dt`` s, turn rate ``w`` rad/s): ``A`` (n, 2, 2), the displacement per
+    unit of initial velocity, and ``Rot`` (n, 2, 2), the velocity's rotation, of a
+    coordinated turn: ``p + A v`` and ``Rot v`` (``A = dt I``, ``Rot = I`` at ``w = 0``)."""
+    a = w * dt
+    s, c = np.sin(a), np.cos(a)
+    small = np.abs(a) < 1e-6
+    w_safe = np.where(small, 1.0, w)
+    sw = np.where(small, dt, s / w_safe)  # sin(w dt) / w -> dt
+    cw = np.where(small, 0.5 * w * dt * dt, (1.0 - c) / w_safe)  # (1 - cos) / w -> w dt^2 / 2
+    A = np.empty(dt.shape + (2, 2))
+    A[..., 0, 0], A[..., 0, 1], A[..., 1, 0], A[..., 1, 1] = sw, -cw, cw, sw
+    Rot = np.empty(dt.shape + (2, 2))
+    Rot[..., 0, 0], Rot[..., 0, 1], Rot[..., 1, 0], Rot[..., 1, 1] = c, -s, s, c
+    return A, Rot
+
+
+def _positions(x: np.ndarray, dt: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """The centres (n, 2) of states ``x`` (n, 4) moved on by ``dt`` (n,) s at turn rates
+    ``w`` (n,) rad/s (as :func:`_propagate`, without the velocities and covariances)."""
+    c = x[:, :2] + dt[:, None] * x[:, 2:]
+    turning = np.flatnonzero(w)
+    if turning.size:
+        A, _ = _turn_matrices(dt[turning], w[turning])
+        c[turning] = x[turning, :2] + np.einsum("nij,nj->ni", A, x[turning, 2:])
+    return c
+
+
+def _propagate(
+    x: np.ndarray, P: np.ndarray, dt: np.ndarray, w: np.ndarray, q: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """States ``x`` (n, 4) and covariances ``P`` (n, 4, 4) moved on by ``dt`` (n,) s at
+    turn rates ``w`` (n,) rad/s: a coordinated turn (its rate taken as known),
+    constant velocity where ``w`` is 0, plus white acceleration noise ``q`` m/s^2 on
+    the covariance. New arrays; the inputs are kept."""
+    out = x.copy()
+    out[:, :2] += dt[:, None] * x[:, 2:]
+    # F P F^T with F = [[I, dt I], [0, I]]: rows, then columns
+    P0, P = P, P.copy()
+    P[:, :2] += dt[:, None, None] * P[:, 2:]
+    P[:, :, :2] += dt[:, None, None] * P[:, :, 2:]
+    turning = np.flatnonzero(w)
+    if turning.size:  # the few moving tracks that turn: F = [[I, A], [0, Rot]]
+        A, Rot = _turn_matrices(dt[turning], w[turning])
+        v = x[turning, 2:]
+        out[turning, :2] = x[turning, :2] + np.einsum("nij,nj->ni", A, v)
+        out[turning, 2:] = np.einsum("nij,nj->ni", Rot, v)
+        F = np.zeros((turning.size, 4, 4))
+        F[:, 0, 0] = F[:, 1, 1] = 1.0
+        F[:, :2, 2:] = A
+        F[:, 2:, 2:] = Rot
+        P[turning] = F @ P0[turning] @ np.swapaxes(F, 1, 2)
+    q2 = q * q
+    a, b, c = q2 * dt**3 / 3.0, q2 * dt**2 / 2.0, q2 * dt
+    P[:, 0, 0] += a
+    P[:, 1, 1] += a
+    P[:, 0, 2] += b
+    P[:, 2, 0] += b
+    P[:, 1, 3] += b
+    P[:, 3, 1] += b
+    P[:, 2, 2] += c
+    P[:, 3, 3] += c
+    return out, P
 
 
 def _max_sigma(cov2: np.ndarray) -> float:
@@ -858,6 +979,7 @@ def _report(tr: _Track, x: np.ndarray, P: np.ndarray) -> TrackedObstacle:
         center_sigma_m=_max_sigma(P),
         radius_sigma_m=math.sqrt(max(tr.radius_var, 0.0)),
         moving_since_s=tr.moving_since_s,
+        turn_rate_rad_s=tr.turn_rate_rad_s,
     )
 
 
@@ -904,6 +1026,8 @@ class ObstacleMap:
         self._seen = np.zeros(0)
         self._moving = np.zeros(0, bool)
         self._alive = np.zeros(0, bool)
+        self._w = np.zeros(0)  # turn rate predicted with, rad/s
+        self._wf = np.zeros(0)  # turn rate smoothed, rad/s
         self._slot_track: list[_Track | None] = []
         self._free: list[int] = []
         # Reported tuples by include_tentative: (static entries, moving (index, track)),
@@ -1010,7 +1134,7 @@ class ObstacleMap:
         alive = np.flatnonzero(self._alive)
         # the tracks' centres predicted to the scan time
         dt = np.maximum(t - self._t[alive], 0.0)
-        pc = self._x[alive, :2] + self._x[alive, 2:] * dt[:, None]
+        pc = _positions(self._x[alive], dt, self._w[alive])
         fits, seconds = _fit_scan(
             points, p, lambda pts, clusters: self._guesses(pts, clusters, alive, pc)
         )
@@ -1167,6 +1291,8 @@ class ObstacleMap:
             self._seen = np.concatenate([self._seen, np.zeros(m - n)])
             self._moving = np.concatenate([self._moving, np.zeros(m - n, bool)])
             self._alive = np.concatenate([self._alive, np.zeros(m - n, bool)])
+            self._w = np.concatenate([self._w, np.zeros(m - n)])
+            self._wf = np.concatenate([self._wf, np.zeros(m - n)])
             self._slot_track.extend([None] * (m - n))
             self._free = list(range(m - 1, n - 1, -1))
         tr.slot = self._free.pop()
@@ -1215,6 +1341,8 @@ class ObstacleMap:
         self._rad[s] = tr.radius_m
         self._seen[s] = tr.last_seen_s
         self._moving[s] = tr.is_moving
+        self._w[s] = tr.turn_rate_rad_s
+        self._wf[s] = tr.turn_rate_mean_rad_s
         tr.report = _report(tr, tr.x, tr.P)
 
     # -- tracker internals
@@ -1266,26 +1394,12 @@ class ObstacleMap:
         return tr
 
     def _predicted(self, slots: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """State and covariance of the tracks in ``slots`` at ``t`` (constant velocity,
-        white acceleration ``track_accel_noise_m_s2``); as :meth:`_Track.predicted`."""
+        """State and covariance of the tracks in ``slots`` at ``t`` (white acceleration
+        ``track_accel_noise_m_s2``); as :meth:`_Track.predicted`."""
         dt = np.maximum(t - self._t[slots], 0.0)
-        x = self._x[slots]
-        x[:, :2] += dt[:, None] * x[:, 2:]
-        P = self._P[slots]
-        # F P F^T with F = [[I, dt I], [0, I]]: rows, then columns
-        P[:, :2] += dt[:, None, None] * P[:, 2:]
-        P[:, :, :2] += dt[:, None, None] * P[:, :, 2:]
-        q2 = self.params.track_accel_noise_m_s2**2
-        a, b, c = q2 * dt**3 / 3.0, q2 * dt**2 / 2.0, q2 * dt
-        P[:, 0, 0] += a
-        P[:, 1, 1] += a
-        P[:, 0, 2] += b
-        P[:, 2, 0] += b
-        P[:, 1, 3] += b
-        P[:, 3, 1] += b
-        P[:, 2, 2] += c
-        P[:, 3, 3] += c
-        return x, P
+        return _propagate(
+            self._x[slots], self._P[slots], dt, self._w[slots], self.params.track_accel_noise_m_s2
+        )
 
     def _correct(
         self,
@@ -1353,13 +1467,41 @@ class ObstacleMap:
                 flip[k] = self._vacated([trs[i] for i in k.tolist()], x[k, :2], rad[k], points)
         moving = moving ^ flip
         count[flip] = 0
+        # The turn rate: the change of the velocity's heading since the last update,
+        # smoothed; only while moving, and while the heading is settled (known well,
+        # and known well at the last update: a heading still swinging towards its value
+        # is no turn).
+        v0 = self._x[slots, 2:]
+        dt_upd = np.maximum(t - self._t[slots], 1e-9)
+        turn = np.arctan2(v0[:, 0] * v[:, 1] - v0[:, 1] * v[:, 0], np.einsum("ai,ai->a", v0, v))
+        sig_v = np.sqrt(np.maximum(Pv[:, 0, 0] + Pv[:, 1, 1], 0.0) / 2.0)
+        Pv0 = self._P[slots, 2:, 2:]
+        sig_v0 = np.sqrt(np.maximum(Pv0[:, 0, 0] + Pv0[:, 1, 1], 0.0) / 2.0)
+        h_max = p.turn_rate_heading_sigma_rad
+        fast = (sig_v < h_max * speed) & (sig_v0 < h_max * np.hypot(v0[:, 0], v0[:, 1]))
+        w0 = self._wf[slots]
+        gain_w = np.minimum(dt_upd / p.turn_rate_time_constant_s, 1.0)
+        w = np.where(fast, w0 + gain_w * (turn / dt_upd - w0), w0)
+        w = np.where(moving, np.clip(w, -p.max_turn_rate_rad_s, p.max_turn_rate_rad_s), 0.0)
         # Back into the tracks and the arrays.
         self._x[slots], self._P[slots], self._t[slots] = x, P, t
+        w_used = np.where(np.abs(w) >= p.min_turn_rate_rad_s, w, 0.0)
+        self._w[slots], self._wf[slots] = w_used, w
         self._rad[slots], self._seen[slots], self._moving[slots] = rad, t, moving
-        for i, (tr, r_i, rv_i, m_i, c_i) in enumerate(
-            zip(trs, rad.tolist(), rvar.tolist(), moving.tolist(), count.tolist(), strict=True)
+        for i, (tr, r_i, rv_i, m_i, c_i, w_i, wf_i) in enumerate(
+            zip(
+                trs,
+                rad.tolist(),
+                rvar.tolist(),
+                moving.tolist(),
+                count.tolist(),
+                w_used.tolist(),
+                w.tolist(),
+                strict=True,
+            )
         ):
             tr.x, tr.P, tr.t_s = x[i], P[i], t
+            tr.turn_rate_rad_s, tr.turn_rate_mean_rad_s = w_i, wf_i
             if m_i != tr.is_moving:
                 tr.switched_s = t
                 if m_i and tr.moving_since_s is None:
@@ -1381,9 +1523,8 @@ class ObstacleMap:
             return False
         # static tracks where they were last seen; moving ones extrapolated
         dt = np.where(self._moving, np.maximum(t - self._t, 0.0), 0.0)
-        cx = self._x[:, 0] + self._x[:, 2] * dt
-        cy = self._x[:, 1] + self._x[:, 3] * dt
-        gap = np.hypot(f.center_m[0] - cx, f.center_m[1] - cy)
+        c = _positions(self._x, dt, self._w)
+        gap = np.hypot(f.center_m[0] - c[:, 0], f.center_m[1] - c[:, 1])
         return bool(np.any(alive & (gap < self._rad)))
 
     def _vacated(

@@ -9,6 +9,7 @@ import pytest
 from companion.estimate.obstacles import (
     ObstacleMap,
     ObstacleMapParams,
+    _propagate,
     _Track,
     cluster_scan,
     fit_clusters,
@@ -201,6 +202,108 @@ def test_an_obstacle_moving_on_a_circle_is_tracked(synth):
     assert np.median(errs) <= 0.3
 
 
+def _orbit_out_of_view(synth, params, out_s=2.5):
+    """An orbiter (2.5 m/s counter-clockwise on a 5 m circle: 0.5 rad/s) watched from a
+    still sensor for 6 s, then out of view for ``out_s`` (the sensor looks away), then
+    in view again for one scan. Returns (map, the last report in view, the report after
+    ``out_s`` out of view with the truth then, the report once back in view)."""
+    rng = np.random.default_rng(31)
+    m = ObstacleMap(params)
+    centre, r_orb, om = np.array([16.0, 6.0]), 5.0, 0.5
+
+    def truth(t):
+        return centre + r_orb * np.array([math.cos(om * t), math.sin(om * t)])
+
+    def scan(t, heading):
+        s = synth.raycast_scan(t, (0.0, 0.0), heading, [(tuple(truth(t)), 1.0)], rng=rng)
+        m.update(scan_to_points(s, 0.0, 0.0, heading))
+
+    t = 0.0
+    while t < 6.0 - 1e-9:
+        t += 0.1
+        scan(t, 0.0)
+    (seen,) = m.obstacles(t)
+    while t < 6.0 + out_s - 1e-9:
+        t += 0.1
+        scan(t, math.pi)  # looking away: the orbit is behind the sensor
+    (away,) = m.obstacles(t)
+    t += 0.1
+    scan(t, 0.0)
+    return m, seen, (away, truth(t - 0.1)), m.obstacles(t)
+
+
+def test_an_orbiter_out_of_view_is_carried_round_its_circle_and_found_again(synth):
+    _, seen, (away, true_c), back = _orbit_out_of_view(synth, PARAMS)
+    assert seen.is_moving
+    assert seen.turn_rate_rad_s == pytest.approx(0.5, abs=0.1)  # 2.5 m/s / 5 m
+    # 2.5 s out of view: 1.25 rad round the circle. Straight on, the track would be
+    # |6.25 (1, 0) - 2 x 5 sin(0.625) (cos 0.625, sin 0.625)| = 3.7 m off the truth
+    # (in the frame of its last velocity), beyond the association gate (2 m).
+    assert math.dist(away.center_m, true_c) <= 0.8
+    # and its track is the one the orbiter's cluster updates when back in view
+    (again,) = (o for o in back if o.track_id == seen.track_id)
+    assert again.last_seen_s > away.last_seen_s
+
+
+def test_with_no_turn_rate_an_orbiter_is_carried_straight(synth):
+    # the cross-check of the two above: max_turn_rate_rad_s 0 is the constant-velocity
+    # model, 3.7 m off after 2.5 s (see above) and a new track once back in view
+    p = dataclasses.replace(PARAMS, max_turn_rate_rad_s=0.0)
+    _, seen, (away, true_c), back = _orbit_out_of_view(synth, p)
+    assert seen.turn_rate_rad_s == 0.0
+    assert math.dist(away.center_m, true_c) > 3.0
+    # its track is not updated back in view (the cluster starts a new, tentative one)
+    (again,) = (o for o in back if o.track_id == seen.track_id)
+    assert again.last_seen_s == away.last_seen_s
+
+
+def test_a_straight_mover_is_predicted_straight(synth):
+    # the crosser of the test above: its turn rate stays near 0 once it is moving
+    h0 = synth.simulate_drive(22, duration_s=5.0, heading0_rad=0.0).at(1.0)[2]
+    v = 1.5 * np.array([-math.sin(h0), math.cos(h0)])
+    rates = [o.turn_rate_rad_s for _, _, obs in _moving_run(synth, 22, v) for o in obs]
+    assert max(abs(w) for w in rates) <= 0.1
+
+
+def test_the_coordinated_turn_prediction_against_closed_form():
+    # from (5, 0) at (0, 2.5) m/s turning at 0.5 rad/s: round the circle of radius
+    # 2.5 / 0.5 = 5 m about the origin; a quarter turn (pi s) ends at (0, 5), (-2.5, 0)
+    x = np.array([[5.0, 0.0, 0.0, 2.5]])
+    P = np.eye(4)[None]
+    out, _ = _propagate(x, P, np.array([math.pi]), np.array([0.5]), 0.0)
+    np.testing.assert_allclose(out[0], [0.0, 5.0, -2.5, 0.0], atol=1e-12)
+    # at 0 rad/s, and at a rate too small to divide by, it is constant velocity
+    for w in (0.0, 1e-9):
+        out, Pn = _propagate(x, P, np.array([2.0]), np.array([w]), 0.0)
+        np.testing.assert_allclose(out[0], [5.0, 5.0, 0.0, 2.5], atol=1e-8)
+        F = np.eye(4)
+        F[:2, 2:] = 2.0 * np.eye(2)
+        np.testing.assert_allclose(Pn[0], F @ F.T, atol=1e-8)
+
+
+@pytest.mark.parametrize("w", [0.0, 0.5, -0.8])
+def test_a_tracks_own_prediction_is_the_maps_batch_prediction(w):
+    # the two implementations (one track in scalars, each control step; the batch in
+    # arrays, each scan) cross-checked
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=(4, 4))
+    tr = _Track(
+        track_id=1,
+        t_s=1.0,
+        x=np.array([3.0, -2.0, 1.5, 2.0]),
+        P=a @ a.T,
+        radius_m=1.0,
+        radius_var=0.01,
+        first_seen_s=0.0,
+        last_seen_s=1.0,
+        turn_rate_rad_s=w,
+    )
+    x1, P1 = tr.predicted(2.7, 0.5)
+    xb, Pb = _propagate(tr.x[None], tr.P[None], np.array([1.7]), np.array([w]), 0.5)
+    np.testing.assert_allclose(x1, xb[0], atol=1e-12)
+    np.testing.assert_allclose(P1, Pb[0], atol=1e-12)
+
+
 @pytest.mark.parametrize("raw_pose", [False, True])
 def test_static_obstacles_are_never_flagged_moving(synth, raw_pose):
     # 60 s through a field of 40 static obstacles, 1-3 m radius, seen from a pose
@@ -332,6 +435,9 @@ def test_params_are_validated():
         build(ObstacleMapParams, {"stationary_speed_m_s": 0.9, "moving_speed_m_s": 0.5})
     with pytest.raises(SettingsError, match="ttl_s"):
         build(ObstacleMapParams, {"ttl_s": 0})
+    with pytest.raises(SettingsError, match="min_turn_rate_rad_s"):
+        build(ObstacleMapParams, {"min_turn_rate_rad_s": 0.5, "max_turn_rate_rad_s": 0.4})
+    build(ObstacleMapParams, {"min_turn_rate_rad_s": 0.5, "max_turn_rate_rad_s": 0.0})  # off
 
 
 def test_a_mover_that_stops_turns_static_after_its_dwell_and_keeps_its_moving_time(synth):
