@@ -48,8 +48,8 @@ Three steps per scan (:meth:`ObstacleMap.update`):
    ``turn_rate_time_constant_s``, at most ``max_turn_rate_rad_s``): it is
    predicted along the arc of that rate (a coordinated turn, velocity rotating
    with it), so an orbiter that leaves the sensor's view is carried on round its
-   circle, not straight off it, and is found again where it comes back into view. Clusters are associated to the
-   predicted tracks one-to-one by least total distance
+   circle, not straight off it, and is found again where it comes back into view.
+   Clusters are associated to the predicted tracks one-to-one by least total distance
    (``scipy.optimize.linear_sum_assignment`` on the squared Mahalanobis
    distance of the centre innovation), gated at ``association_gate_m`` and
    ``association_gate_chi2``. A partly seen cluster (sector edge, occlusion)
