@@ -7,8 +7,9 @@ from run to run: a low-noise proxy to steer tracker changes by, before the colli
 counts judge them.
 
 Per class, over hybrid runs of the 510 held-out worlds (``companion.simulate``'s
-``moving_obstacles`` report: a track is a mover's when its centre is within the
-mover's radius + 2 m of the mover's true centre):
+``moving_obstacles`` report: tracks and movers matched one to one each step, a track
+being a mover's only while its centre is within the mover's radius + 2 m of the
+mover's true centre):
 
 * movers, and the share of them ever seen, and ever judged moving;
 * the delay from first sight to "moving", p50 and p90, s;

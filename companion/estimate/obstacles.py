@@ -881,17 +881,24 @@ class _Track:
             F[2:, 2:] = ((c, -s), (s, c))
         x = F @ self.x
         P = F @ self.P @ F.T
-        q2 = q * q
-        a, b, c = q2 * dt**3 / 3.0, q2 * dt**2 / 2.0, q2 * dt
-        P[0, 0] += a
-        P[1, 1] += a
-        P[0, 2] += b
-        P[2, 0] += b
-        P[1, 3] += b
-        P[3, 1] += b
-        P[2, 2] += c
-        P[3, 3] += c
+        _add_accel_noise(P, dt, q)
         return x, P
+
+
+def _add_accel_noise(P: np.ndarray, dt, q: float) -> None:
+    """Adds, in place, the white acceleration noise ``q`` m/s^2 over ``dt`` s to the
+    covariance ``P`` of (cx, cy, vx, vy): one (4, 4) with a scalar ``dt``, or (n, 4, 4)
+    with (n,) ``dt``."""
+    q2 = q * q
+    a, b, c = q2 * dt**3 / 3.0, q2 * dt**2 / 2.0, q2 * dt
+    P[..., 0, 0] += a
+    P[..., 1, 1] += a
+    P[..., 0, 2] += b
+    P[..., 2, 0] += b
+    P[..., 1, 3] += b
+    P[..., 3, 1] += b
+    P[..., 2, 2] += c
+    P[..., 3, 3] += c
 
 
 def _turn_matrices(dt: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -946,16 +953,7 @@ def _propagate(
         F[:, :2, 2:] = A
         F[:, 2:, 2:] = Rot
         P[turning] = F @ P0[turning] @ np.swapaxes(F, 1, 2)
-    q2 = q * q
-    a, b, c = q2 * dt**3 / 3.0, q2 * dt**2 / 2.0, q2 * dt
-    P[:, 0, 0] += a
-    P[:, 1, 1] += a
-    P[:, 0, 2] += b
-    P[:, 2, 0] += b
-    P[:, 1, 3] += b
-    P[:, 3, 1] += b
-    P[:, 2, 2] += c
-    P[:, 3, 3] += c
+    _add_accel_noise(P, dt, q)
     return out, P
 
 
@@ -1478,10 +1476,10 @@ class ObstacleMap:
         Pv0 = self._P[slots, 2:, 2:]
         sig_v0 = np.sqrt(np.maximum(Pv0[:, 0, 0] + Pv0[:, 1, 1], 0.0) / 2.0)
         h_max = p.turn_rate_heading_sigma_rad
-        fast = (sig_v < h_max * speed) & (sig_v0 < h_max * np.hypot(v0[:, 0], v0[:, 1]))
+        settled = (sig_v < h_max * speed) & (sig_v0 < h_max * np.hypot(v0[:, 0], v0[:, 1]))
         w0 = self._wf[slots]
         gain_w = np.minimum(dt_upd / p.turn_rate_time_constant_s, 1.0)
-        w = np.where(fast, w0 + gain_w * (turn / dt_upd - w0), w0)
+        w = np.where(settled, w0 + gain_w * (turn / dt_upd - w0), w0)
         w = np.where(moving, np.clip(w, -p.max_turn_rate_rad_s, p.max_turn_rate_rad_s), 0.0)
         # Back into the tracks and the arrays.
         self._x[slots], self._P[slots], self._t[slots] = x, P, t

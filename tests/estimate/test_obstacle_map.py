@@ -205,8 +205,8 @@ def test_an_obstacle_moving_on_a_circle_is_tracked(synth):
 def _orbit_out_of_view(synth, params, out_s=2.5):
     """An orbiter (2.5 m/s counter-clockwise on a 5 m circle: 0.5 rad/s) watched from a
     still sensor for 6 s, then out of view for ``out_s`` (the sensor looks away), then
-    in view again for one scan. Returns (map, the last report in view, the report after
-    ``out_s`` out of view with the truth then, the report once back in view)."""
+    in view again for one scan. Returns (the last report in view, the report after
+    ``out_s`` out of view with the truth then, the reports once back in view)."""
     rng = np.random.default_rng(31)
     m = ObstacleMap(params)
     centre, r_orb, om = np.array([16.0, 6.0]), 5.0, 0.5
@@ -229,11 +229,11 @@ def _orbit_out_of_view(synth, params, out_s=2.5):
     (away,) = m.obstacles(t)
     t += 0.1
     scan(t, 0.0)
-    return m, seen, (away, truth(t - 0.1)), m.obstacles(t)
+    return seen, (away, truth(t - 0.1)), m.obstacles(t)
 
 
 def test_an_orbiter_out_of_view_is_carried_round_its_circle_and_found_again(synth):
-    _, seen, (away, true_c), back = _orbit_out_of_view(synth, PARAMS)
+    seen, (away, true_c), back = _orbit_out_of_view(synth, PARAMS)
     assert seen.is_moving
     assert seen.turn_rate_rad_s == pytest.approx(0.5, abs=0.1)  # 2.5 m/s / 5 m
     # 2.5 s out of view: 1.25 rad round the circle. Straight on, the track would be
@@ -249,7 +249,7 @@ def test_with_no_turn_rate_an_orbiter_is_carried_straight(synth):
     # the cross-check of the two above: max_turn_rate_rad_s 0 is the constant-velocity
     # model, 3.7 m off after 2.5 s (see above) and a new track once back in view
     p = dataclasses.replace(PARAMS, max_turn_rate_rad_s=0.0)
-    _, seen, (away, true_c), back = _orbit_out_of_view(synth, p)
+    seen, (away, true_c), back = _orbit_out_of_view(synth, p)
     assert seen.turn_rate_rad_s == 0.0
     assert math.dist(away.center_m, true_c) > 3.0
     # its track is not updated back in view (the cluster starts a new, tentative one)
