@@ -446,11 +446,13 @@ class StaticPlannerBackend:
                 and self.avoidance is not AvoidanceMode.NONE
             ):
                 why = f"{abs(cmd.cross_track_m):.1f} m off the path"
-        handed_back = False
-        if why is None and self._replan_request is not None:
-            why, self._replan_request = self._replan_request, None
+        # handed back: from the current state, whatever the old path was (blocked or
+        # not; it is where the vehicle was before the manoeuvre, not where it is), and
+        # until a plan is adopted (_adopt clears the request)
+        handed_back = self._replan_request is not None
+        if handed_back:
+            why = why or self._replan_request
             self._next_try_s = -math.inf
-            handed_back = True  # from the current state, whatever the old path was
         if (
             why is None
             and self._held
@@ -490,7 +492,13 @@ class StaticPlannerBackend:
         return self._drive(view, cmd, replanned)
 
     def request_replan(self, reason: str) -> None:
-        """Replan from the current state at the next step (a hand-back from another backend)."""
+        """Replan from the current state at the next step (a hand-back from another backend).
+
+        The plan from there is taken even where a replan for another reason would be
+        refused (not drivable from the speed now, or passing a near obstacle on the other
+        side while the current path is clear): the current path is where the vehicle was
+        before the other backend drove. Asked again each step until a plan is adopted.
+        """
         self._replan_request = reason
 
     def note_command(self, t_s: float, speed_m_s: float) -> None:

@@ -166,6 +166,42 @@ def test_straying_off_the_path_replans_from_the_current_pose():
     assert (start.x_m[0], start.y_m[0]) == pytest.approx((11.0, 3.5))
 
 
+def test_a_hand_back_replans_from_the_current_state_even_when_the_old_path_is_blocked():
+    # A manoeuvre drove the rover 4 m right of its old path (the centre line), and a post
+    # now blocks that path 10 m ahead, right of it. A new plan from here passes the post
+    # on its other side, at 3 m/s. Not handed back, such a switch of sides is refused while
+    # the old path can still be stopped on; handed back, the old path is where the rover
+    # was, not where it is: the plan from the current state is taken (it was refused,
+    # and the rover drove back to the old path, when the old path was also blocked)
+    sup, backend = make()
+    sup.set_route(ROUTE)
+    sup.step(WorldView(t_s=1.0, estimate=estimate()))
+    old = backend.result.trajectory
+    assert np.abs(old.y_m[old.x_m < 40.0]).max() < 0.5  # down the centre line
+    post = (obstacle(30.0, -0.8, 1.0),)  # 0.8 m < 1 m + half the width (1 m): blocks it
+    backend.request_replan("handed back by the velocity-obstacle manoeuvre")
+    here = estimate(x=20.0, y=-4.0, speed=3.0)
+    d = sup.step(WorldView(t_s=2.0, estimate=here, obstacles=post))
+    assert d.replanned and backend.plan_version == 2
+    assert backend.counters["undrivable_plans"] == 0
+    new = backend.result.trajectory
+    assert (new.x_m[0], new.y_m[0]) == pytest.approx((20.0, -4.0))
+    k = int(np.argmin(np.abs(new.x_m - 30.0)))
+    assert new.y_m[k] < -0.8 - 1.0 - 1.0  # below the post: the side switched
+
+
+def test_without_a_hand_back_a_switch_of_sides_at_speed_is_refused():
+    # the same step without the hand-back: the old path is kept while it can be stopped on
+    sup, backend = make()
+    sup.set_route(ROUTE)
+    sup.step(WorldView(t_s=1.0, estimate=estimate()))
+    post = (obstacle(30.0, -0.8, 1.0),)
+    here = estimate(x=20.0, y=-4.0, speed=3.0)
+    d = sup.step(WorldView(t_s=2.0, estimate=here, obstacles=post))
+    assert not d.replanned and backend.plan_version == 1
+    assert backend.counters["undrivable_plans"] == 1
+
+
 def test_avoidance_none_never_replans_for_obstacles():
     sup, backend = make(AvoidanceMode.NONE)
     sup.set_route(ROUTE)
