@@ -11,7 +11,8 @@ The first line is the header, then one line per control step::
                   "speed_m_s": 7.9, "yaw_rate_rad_s": 0.0, "position_sigma_m": 0.07,
                   "position_age_s": 0.02},
      "obstacles": [{"id": 3, "x_m": 95.0, "y_m": 1.0, "radius_m": 1.5, "vx_m_s": 0.0,
-                    "vy_m_s": 0.0, "moving": false, "center_sigma_m": 0.2}],
+                    "vy_m_s": 0.0, "moving": false, "center_sigma_m": 0.2,
+                    "turn_rate_rad_s": 0.0}],
      "backend": "static", "speed_m_s": 7.9, "yaw_rate_rad_s": 0.01, "stop_reason": null,
      "warning": null, "done": false, "alarm": false, "replanned": false, "plan_version": 2}
 
@@ -141,6 +142,7 @@ class DecisionLog:
                 "vy_m_s": _num(o.velocity_m_s[1]),
                 "moving": bool(o.is_moving),
                 "center_sigma_m": _num(o.center_sigma_m),
+                "turn_rate_rad_s": _num(o.turn_rate_rad_s),
             }
             for o in view.obstacles
         ]

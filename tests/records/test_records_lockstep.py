@@ -128,6 +128,12 @@ def test_decision_log_schema_and_errors(lockstep_record, tmp_path):
     assert step["kind"] == "step" and step["schema_version"] == 1
     assert set(step) >= {"t_s", "estimate", "obstacles", "backend", "speed_m_s", "stop_reason"}
     assert step["estimate"]["initialized"] and step["obstacles"]
+    # each track as the map reports it, its turn rate included (0 for these posts)
+    assert set(step["obstacles"][0]) == {
+        "id", "x_m", "y_m", "radius_m", "vx_m_s", "vy_m_s", "moving", "center_sigma_m",
+        "turn_rate_rad_s",
+    }  # fmt: skip
+    assert all(o["turn_rate_rad_s"] == 0.0 for o in step["obstacles"])
     torn = tmp_path / "torn.jsonl"
     torn.write_text("\n".join(lines[:5]) + "\n" + lines[5][:20])
     assert len(read_decisions(torn).steps) == 4  # the torn last line is ignored
