@@ -367,12 +367,14 @@ class _MoverStats:
         alone = ~near.any(axis=1)  # near no mover
         phantoms = sum(tr.is_moving for tr, a in zip(tracks, alone.tolist(), strict=True) if a)
         match: dict[int, int] = {}  # track row -> mover row
+        taken: set[int] = set()  # the mover rows in match
         for j, tr in enumerate(tracks):  # kept: a track stays its mover's while near it
             k = self._owner.get(tr.track_id)
-            if k is not None and near[j, k] and k not in match.values():
+            if k is not None and near[j, k] and k not in taken:
                 match[j] = k
+                taken.add(k)
         rows = [j for j in range(len(tracks)) if j not in match and near[j].any()]
-        cols = [k for k in range(len(self.specs)) if k not in match.values()]
+        cols = [k for k in range(len(self.specs)) if k not in taken]
         if rows and cols:
             sub = np.where(near[np.ix_(rows, cols)], d[np.ix_(rows, cols)], 1e9)
             for r, c in zip(*linear_sum_assignment(sub), strict=True):

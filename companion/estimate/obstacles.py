@@ -957,6 +957,12 @@ def _propagate(
     return out, P
 
 
+def _inside(center_m, centers_m: np.ndarray, radii_m: np.ndarray) -> bool:
+    """Is ``center_m`` strictly inside any of the discs (``centers_m`` (n, 2), ``radii_m``)?"""
+    gap = np.hypot(center_m[0] - centers_m[:, 0], center_m[1] - centers_m[:, 1])
+    return bool(np.any(gap < radii_m))
+
+
 def _max_sigma(cov2: np.ndarray) -> float:
     a, b, d = float(cov2[0, 0]), float(cov2[0, 1]), float(cov2[1, 1])
     lam = 0.5 * (a + d) + math.sqrt(0.25 * (a - d) ** 2 + b * b)
@@ -1223,11 +1229,16 @@ class ObstacleMap:
 
         used = set(assigned.values())
         n_new = 0
+        known_c, known_r = self._known_discs(t)
         for j, f in enumerate(fits):
-            if j in used or self._inside_known(f, t):
+            if j in used or _inside(f.center_m, known_c, known_r):
                 continue
-            self._add(self._new_track(f, R[j], t))
+            tr = self._new_track(f, R[j], t)
+            self._add(tr)
             n_new += 1
+            # a later leftover inside this new track is a piece of it too
+            known_c = np.vstack([known_c, tr.x[None, :2]])
+            known_r = np.append(known_r, tr.radius_m)
 
         # Time-outs: in view (only the tracks just touched can have reached it) and
         # since last seen (every track, one vectorised test).
@@ -1513,17 +1524,14 @@ class ObstacleMap:
             tr.report = _report(tr, tr.x, tr.P)
         return trs
 
-    def _inside_known(self, f: ClusterFit, t: float) -> bool:
-        """A leftover cluster centred inside a known obstacle is a piece of it
-        (e.g. the far side of an obstacle cut in two by a nearer one)."""
-        alive = self._alive
-        if not alive.any():
-            return False
-        # static tracks where they were last seen; moving ones extrapolated
-        dt = np.where(self._moving, np.maximum(t - self._t, 0.0), 0.0)
-        c = _positions(self._x, dt, self._w)
-        gap = np.hypot(f.center_m[0] - c[:, 0], f.center_m[1] - c[:, 1])
-        return bool(np.any(alive & (gap < self._rad)))
+    def _known_discs(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (n, 2) and radii (n,) of the live tracks at ``t``: static tracks where
+        they were last seen, moving ones extrapolated. A leftover cluster centred inside
+        one of them is a piece of it (e.g. the far side of an obstacle cut in two by a
+        nearer one): :func:`_inside`."""
+        alive = np.flatnonzero(self._alive)
+        dt = np.where(self._moving[alive], np.maximum(t - self._t[alive], 0.0), 0.0)
+        return _positions(self._x[alive], dt, self._w[alive]), self._rad[alive]
 
     def _vacated(
         self, trs: list[_Track], centers: np.ndarray, radii: np.ndarray, points: ScanPoints
