@@ -315,6 +315,7 @@ class StaticPlannerBackend:
         self._rows_of: tuple = (None, np.zeros((0, 3)))  # (circles, their rows)
         self._free_memo: tuple = (None, math.inf)  # (step key, free distance)
         self._refits_counted: set[tuple[int, int]] = set()
+        self._growth_note: str | None = None  # why the last plan ignored the growth
         self.counters = dict.fromkeys(COUNTERS, 0)
 
     @property
@@ -463,8 +464,12 @@ class StaticPlannerBackend:
         replanned = False
         if why is not None and t >= self._next_try_s and self._should_try(t, circles):
             self._last_attempt_s = t
+            self._growth_note = None
+            at_rest = est.speed_m_s < self.params.creep_speed_m_s
             with in_stage("planner"):
                 result = self._plan(view, circles)
+                if not result.ok and self.tracker is None and at_rest:
+                    result = self._plan_without_growth(view, circles, result)
             if (
                 result.ok
                 and not handed_back
@@ -489,7 +494,47 @@ class StaticPlannerBackend:
             )
         if cmd.arrived:
             return self._arrive(t, est)
-        return self._drive(view, cmd, replanned)
+        decision = self._drive(view, cmd, replanned)
+        if replanned and self._growth_note is not None and decision.warning is None:
+            decision = dataclasses.replace(decision, warning=self._growth_note)
+        return decision
+
+    def _plan_without_growth(
+        self, view: WorldView, circles: tuple[Circle, ...], failed: PlanResult
+    ) -> PlanResult:
+        """A plan around the tracks' estimated radii, when their uncertainty growth blocks.
+
+        Asked at rest with no path yet on the mission (at start-up, or a companion
+        restarted beside a stopped rover). A track seen by few rays (at the edge of the
+        sensor's sector, far off) grows by ``obstacle_sigma_factor`` of its radius
+        sigma, and at rest it stays seen that way: grown, it can close the corridor for
+        good, and a vehicle that never moves never sees it better. The path is planned
+        around the bare estimates instead; the speed along it is still capped to stop
+        short of the grown circles (:meth:`_free_distance`), so the vehicle closes in on
+        them only as fast as it can stop, and replans as they shrink.
+
+        Not asked with a path: a failed replan keeps the path, and its stop holds the
+        vehicle short of the grown circles while the view changes. Asked there too, on
+        held-out pinch worlds, a plan round the bare wall discs from rest led the body's
+        corner into one.
+
+        Returns ``failed`` when no circle is grown or the bare plan fails too.
+        """
+        kept = self._seen_kept
+        if len(kept) != len(circles):
+            return failed
+        bare = tuple(Circle(o.center_m, o.radius_m, bool(o.is_moving)) for o in kept)
+        if all(b.radius_m >= c.radius_m for b, c in zip(bare, circles, strict=True)):
+            return failed  # nothing grown: the bare plan is the one that failed
+        result = self._plan(view, bare)
+        if not result.ok:
+            return failed
+        self.counters["bare_radius_plans"] += 1
+        self._growth_note = (
+            f"{failed.reason}, with each obstacle grown by its radius uncertainty; planned "
+            "around the estimated radii, held short of the grown ones"
+        )
+        return result
 
     def request_replan(self, reason: str) -> None:
         """Replan from the current state at the next step (a hand-back from another backend).
@@ -966,6 +1011,7 @@ COUNTERS = (
     "undrivable_plans",  # new paths refused: not drivable from the speed now, current clear
     "horizon_capped_steps",  # steps whose speed was capped by the free distance ahead
     "brake_errors",  # braking steps whose path or arcs raised (see brake)
+    "bare_radius_plans",  # plans around the bare radii: the uncertainty growth blocked
 )
 
 

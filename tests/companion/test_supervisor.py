@@ -1,5 +1,6 @@
 """Supervisor: failsafes stop the vehicle with a reason; replanning follows the world."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -200,6 +201,68 @@ def test_without_a_hand_back_a_switch_of_sides_at_speed_is_refused():
     d = sup.step(WorldView(t_s=2.0, estimate=here, obstacles=post))
     assert not d.replanned and backend.plan_version == 1
     assert backend.counters["undrivable_plans"] == 1
+
+
+def test_a_corridor_closed_only_by_uncertainty_is_planned_round_the_estimate_held_short():
+    # The CI failure of the real-time restart test: the rover at rest 7 m up the second
+    # leg, a post 27 m ahead seen at the edge of the sector by few rays (radius 1.6 m,
+    # sigma 2.4 m). Grown by one sigma (obstacle_sigma_factor 1) and the body (1.25 m)
+    # it spans x = 80 -+ (1.6 + 2.4 + 1.25) = 74.75 .. 85.25 m, over the shrunk corridor
+    # (75.25 .. 84.75 m): no plan, and at rest the post is never seen better. Planned
+    # round the estimate (80 -+ 2.85 m), the rover moves, held short of the grown circle.
+    sup, backend = make()
+    sup.set_route(ROUTE)
+    post = (dataclasses.replace(obstacle(80.0, 35.0, 1.6), radius_sigma_m=2.4),)
+    here = estimate(x=82.0, y=8.0, heading=math.pi / 2)
+    d = sup.step(WorldView(t_s=1.0, estimate=here, obstacles=post))
+    assert d.replanned and d.stop_reason is None, d
+    assert backend.counters["bare_radius_plans"] == 1
+    assert "blocked" in d.warning and "radius uncertainty" in d.warning
+    traj = backend.result.trajectory
+    gap = np.hypot(traj.x_m - 80.0, traj.y_m - 35.0)
+    assert gap.min() >= 1.6 + 1.25 - 0.05  # round the bare estimate grown by the body
+    # a vehicle that follows its commands exactly, along the path, set off at 1 m/s (the
+    # profile's speed at rest is 0); the post never refits
+    t, s, v = 1.0, 0.0, 1.0
+    for _ in range(400):
+        t += 0.05
+        x, y = np.interp(s, traj.s_m, traj.x_m), np.interp(s, traj.s_m, traj.y_m)
+        k = min(int(np.searchsorted(traj.s_m, s)), traj.s_m.size - 2)
+        hd = math.atan2(traj.y_m[k + 1] - traj.y_m[k], traj.x_m[k + 1] - traj.x_m[k])
+        est = estimate(x=x, y=y, heading=hd, speed=v, t=t)
+        d = sup.step(WorldView(t_s=t, estimate=est, obstacles=post))
+        v = d.speed_m_s
+        s += v * 0.05
+    assert backend.counters["bare_radius_plans"] == 1  # planned once, not every step
+    assert v == 0.0 and y > 8.0 + 10.0  # it moved up the leg, and came to rest
+    # short of the grown circle: 1.6 + 2.4 + the body and margin less the replan
+    # tolerance (1.25 - 0.3), as for any obstacle not known free
+    assert math.hypot(x - 80.0, y - 35.0) >= 1.6 + 2.4 + 0.95 - 0.01
+
+
+def test_with_a_path_the_uncertainty_growth_still_blocks_a_replan():
+    # the same post, seen after a first plan: the failed replan keeps the path, and its
+    # stop holds the vehicle short of the grown circle (no plan round the bare estimate)
+    sup, backend = make()
+    sup.set_route(ROUTE)
+    here = estimate(x=82.0, y=8.0, heading=math.pi / 2)
+    assert sup.step(WorldView(t_s=1.0, estimate=here)).replanned
+    post = (dataclasses.replace(obstacle(80.0, 35.0, 1.6), radius_sigma_m=2.4),)
+    d = sup.step(WorldView(t_s=1.1, estimate=estimate(x=82.0, y=8.0, heading=math.pi / 2, t=1.1),
+                           obstacles=post))  # fmt: skip
+    assert not d.replanned and backend.plan_version == 1
+    assert backend.counters["failed_replans"] == 1 and backend.counters["bare_radius_plans"] == 0
+    assert "no feasible path" in (d.stop_reason or d.warning)
+
+
+def test_a_corridor_closed_by_the_estimate_itself_is_still_no_feasible_path():
+    sup, backend = make()
+    sup.set_route(ROUTE)
+    post = (dataclasses.replace(obstacle(80.0, 35.0, 4.5), radius_sigma_m=1.0),)
+    here = estimate(x=82.0, y=8.0, heading=math.pi / 2)
+    d = sup.step(WorldView(t_s=1.0, estimate=here, obstacles=post))
+    assert d.speed_m_s == 0.0 and d.stop_reason.startswith("no feasible path")
+    assert backend.counters["bare_radius_plans"] == 0
 
 
 def test_avoidance_none_never_replans_for_obstacles():
