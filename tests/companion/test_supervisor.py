@@ -240,6 +240,24 @@ def test_a_corridor_closed_only_by_uncertainty_is_planned_round_the_estimate_hel
     assert math.hypot(x - 80.0, y - 35.0) >= 1.6 + 2.4 + 0.95 - 0.01
 
 
+def test_the_restarted_companion_of_the_ci_failure_plans_from_outside_the_corridor():
+    # the geometry of the failing run: paper-fig13 as plain waypoints (10 m corridors),
+    # the rover at rest 1.9 m beyond the second leg's edge facing compass 50 deg, the
+    # post at (78.5, 41.5) m reported r 1.58 +- 2.16 m (grown: 3.74 + 1.25 = 4.99 m)
+    route = MissionRoute(
+        waypoints_m=np.array([[0.0, 0.0], [80.0, 0.0], [80.0, 80.0], [160.0, 80.0]]),
+        widths_m=np.array([10.0, 10.0, 10.0]),
+    )
+    sup, backend = make()
+    sup.set_route(route)
+    post = (dataclasses.replace(obstacle(78.5, 41.5, 1.58), radius_sigma_m=2.16),)
+    here = estimate(x=86.9, y=7.2, heading=math.radians(40.0))
+    d = sup.step(WorldView(t_s=1.0, estimate=here, obstacles=post))
+    assert d.replanned and backend.counters["bare_radius_plans"] == 1
+    assert "outside the corridor" in d.warning and "radius uncertainty" in d.warning
+    assert backend.result.lead_in_m > 0.0  # back into the shrunk corridor first
+
+
 def test_with_a_path_the_uncertainty_growth_still_blocks_a_replan():
     # the same post, seen after a first plan: the failed replan keeps the path, and its
     # stop holds the vehicle short of the grown circle (no plan round the bare estimate)
