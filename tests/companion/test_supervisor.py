@@ -203,6 +203,22 @@ def test_without_a_hand_back_a_switch_of_sides_at_speed_is_refused():
     assert backend.counters["undrivable_plans"] == 1
 
 
+def uncertain_post(x, y, r, sigma):
+    """A static track of radius ``r`` whose radius estimate has the 1-sigma ``sigma``, m."""
+    return (dataclasses.replace(obstacle(x, y, r), radius_sigma_m=sigma),)
+
+
+def first_step(obstacles, route=ROUTE, *, x=82.0, y=8.0, heading=math.pi / 2):
+    """The supervisor's first step on ``route``, at rest (default: 8 m up ROUTE's second
+    leg, facing along it) with ``obstacles`` in the map: (sup, backend, decision)."""
+    sup, backend = make()
+    sup.set_route(route)
+    d = sup.step(
+        WorldView(t_s=1.0, estimate=estimate(x=x, y=y, heading=heading), obstacles=obstacles)
+    )
+    return sup, backend, d
+
+
 def test_a_corridor_closed_only_by_uncertainty_is_planned_round_the_estimate_held_short():
     # The CI failure of the real-time restart test: the rover at rest 7 m up the second
     # leg, a post 27 m ahead seen at the edge of the sector by few rays (radius 1.6 m,
@@ -210,11 +226,8 @@ def test_a_corridor_closed_only_by_uncertainty_is_planned_round_the_estimate_hel
     # it spans x = 80 -+ (1.6 + 2.4 + 1.25) = 74.75 .. 85.25 m, over the shrunk corridor
     # (75.25 .. 84.75 m): no plan, and at rest the post is never seen better. Planned
     # round the estimate (80 -+ 2.85 m), the rover moves, held short of the grown circle.
-    sup, backend = make()
-    sup.set_route(ROUTE)
-    post = (dataclasses.replace(obstacle(80.0, 35.0, 1.6), radius_sigma_m=2.4),)
-    here = estimate(x=82.0, y=8.0, heading=math.pi / 2)
-    d = sup.step(WorldView(t_s=1.0, estimate=here, obstacles=post))
+    post = uncertain_post(80.0, 35.0, 1.6, 2.4)
+    sup, backend, d = first_step(post)
     assert d.replanned and d.stop_reason is None, d
     assert backend.counters["bare_radius_plans"] == 1
     assert "blocked" in d.warning and "radius uncertainty" in d.warning
@@ -248,11 +261,8 @@ def test_the_restarted_companion_of_the_ci_failure_plans_from_outside_the_corrid
         waypoints_m=np.array([[0.0, 0.0], [80.0, 0.0], [80.0, 80.0], [160.0, 80.0]]),
         widths_m=np.array([10.0, 10.0, 10.0]),
     )
-    sup, backend = make()
-    sup.set_route(route)
-    post = (dataclasses.replace(obstacle(78.5, 41.5, 1.58), radius_sigma_m=2.16),)
-    here = estimate(x=86.9, y=7.2, heading=math.radians(40.0))
-    d = sup.step(WorldView(t_s=1.0, estimate=here, obstacles=post))
+    post = uncertain_post(78.5, 41.5, 1.58, 2.16)
+    _, backend, d = first_step(post, route, x=86.9, y=7.2, heading=math.radians(40.0))
     assert d.replanned and backend.counters["bare_radius_plans"] == 1
     assert "outside the corridor" in d.warning and "radius uncertainty" in d.warning
     assert backend.result.lead_in_m > 0.0  # back into the shrunk corridor first
@@ -261,24 +271,17 @@ def test_the_restarted_companion_of_the_ci_failure_plans_from_outside_the_corrid
 def test_with_a_path_the_uncertainty_growth_still_blocks_a_replan():
     # the same post, seen after a first plan: the failed replan keeps the path, and its
     # stop holds the vehicle short of the grown circle (no plan round the bare estimate)
-    sup, backend = make()
-    sup.set_route(ROUTE)
-    here = estimate(x=82.0, y=8.0, heading=math.pi / 2)
-    assert sup.step(WorldView(t_s=1.0, estimate=here)).replanned
-    post = (dataclasses.replace(obstacle(80.0, 35.0, 1.6), radius_sigma_m=2.4),)
-    d = sup.step(WorldView(t_s=1.1, estimate=estimate(x=82.0, y=8.0, heading=math.pi / 2, t=1.1),
-                           obstacles=post))  # fmt: skip
+    sup, backend, d = first_step(())
+    assert d.replanned
+    here = estimate(x=82.0, y=8.0, heading=math.pi / 2, t=1.1)
+    d = sup.step(WorldView(t_s=1.1, estimate=here, obstacles=uncertain_post(80.0, 35.0, 1.6, 2.4)))
     assert not d.replanned and backend.plan_version == 1
     assert backend.counters["failed_replans"] == 1 and backend.counters["bare_radius_plans"] == 0
     assert "no feasible path" in (d.stop_reason or d.warning)
 
 
 def test_a_corridor_closed_by_the_estimate_itself_is_still_no_feasible_path():
-    sup, backend = make()
-    sup.set_route(ROUTE)
-    post = (dataclasses.replace(obstacle(80.0, 35.0, 4.5), radius_sigma_m=1.0),)
-    here = estimate(x=82.0, y=8.0, heading=math.pi / 2)
-    d = sup.step(WorldView(t_s=1.0, estimate=here, obstacles=post))
+    _, backend, d = first_step(uncertain_post(80.0, 35.0, 4.5, 1.0))
     assert d.speed_m_s == 0.0 and d.stop_reason.startswith("no feasible path")
     assert backend.counters["bare_radius_plans"] == 0
 
