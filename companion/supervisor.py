@@ -315,7 +315,6 @@ class StaticPlannerBackend:
         self._rows_of: tuple = (None, np.zeros((0, 3)))  # (circles, their rows)
         self._free_memo: tuple = (None, math.inf)  # (step key, free distance)
         self._refits_counted: set[tuple[int, int]] = set()
-        self._growth_note: str | None = None  # why the last plan ignored the growth
         self.counters = dict.fromkeys(COUNTERS, 0)
 
     @property
@@ -462,14 +461,14 @@ class StaticPlannerBackend:
         ):
             why = "held short of what is not known free"  # a new path may see round it
         replanned = False
+        bare_note = None  # why the plan ignored the uncertainty growth, when it did
         if why is not None and t >= self._next_try_s and self._should_try(t, circles):
             self._last_attempt_s = t
-            self._growth_note = None
             at_rest = est.speed_m_s < self.params.creep_speed_m_s
             with in_stage("planner"):
                 result = self._plan(view, circles)
                 if not result.ok and self.tracker is None and at_rest:
-                    result = self._plan_without_growth(view, circles, result)
+                    result, bare_note = self._plan_without_growth(view, circles, result)
             if (
                 result.ok
                 and not handed_back
@@ -495,13 +494,13 @@ class StaticPlannerBackend:
         if cmd.arrived:
             return self._arrive(t, est)
         decision = self._drive(view, cmd, replanned)
-        if replanned and self._growth_note is not None and decision.warning is None:
-            decision = dataclasses.replace(decision, warning=self._growth_note)
+        if replanned and bare_note is not None and decision.warning is None:
+            decision = dataclasses.replace(decision, warning=bare_note)
         return decision
 
     def _plan_without_growth(
         self, view: WorldView, circles: tuple[Circle, ...], failed: PlanResult
-    ) -> PlanResult:
+    ) -> tuple[PlanResult, str | None]:
         """A plan around the tracks' estimated radii, when their uncertainty growth blocks.
 
         Asked at rest with no path yet on the mission (at start-up, or a companion
@@ -518,23 +517,20 @@ class StaticPlannerBackend:
         held-out pinch worlds, a plan round the bare wall discs from rest led the body's
         corner into one.
 
-        Returns ``failed`` when no circle is grown or the bare plan fails too.
+        Returns the plan and what to tell the ground station, or ``(failed, None)`` when
+        no circle is grown or the bare plan fails too.
         """
-        kept = self._seen_kept
-        if len(kept) != len(circles):
-            return failed
-        bare = tuple(Circle(o.center_m, o.radius_m, bool(o.is_moving)) for o in kept)
-        if all(b.radius_m >= c.radius_m for b, c in zip(bare, circles, strict=True)):
-            return failed  # nothing grown: the bare plan is the one that failed
-        result = self._plan(view, bare)
+        pairs = tuple(zip(self._seen_kept, circles, strict=True))  # _circles: one per track
+        if not any(c.radius_m > o.radius_m for o, c in pairs):
+            return failed, None  # nothing grown: the bare plan is the one that failed
+        result = self._plan(view, tuple(Circle(c.center_m, o.radius_m, c.moving) for o, c in pairs))
         if not result.ok:
-            return failed
+            return failed, None
         self.counters["bare_radius_plans"] += 1
-        self._growth_note = (
+        return result, (
             f"{failed.reason}, with each obstacle grown by its radius uncertainty; planned "
             "around the estimated radii, held short of the grown ones"
         )
-        return result
 
     def request_replan(self, reason: str) -> None:
         """Replan from the current state at the next step (a hand-back from another backend).

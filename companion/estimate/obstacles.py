@@ -1229,16 +1229,20 @@ class ObstacleMap:
 
         used = set(assigned.values())
         n_new = 0
-        known_c, known_r = self._known_discs(t)
+        known = None  # the live tracks' discs, worked out only if a cluster is left over
         for j, f in enumerate(fits):
-            if j in used or _inside(f.center_m, known_c, known_r):
+            if j in used:
+                continue
+            if known is None:
+                known = self._known_discs(t)
+            known_c, known_r = known
+            if _inside(f.center_m, known_c, known_r):
                 continue
             tr = self._new_track(f, R[j], t)
             self._add(tr)
             n_new += 1
             # a later leftover inside this new track is a piece of it too
-            known_c = np.vstack([known_c, tr.x[None, :2]])
-            known_r = np.append(known_r, tr.radius_m)
+            known = (np.vstack([known_c, tr.x[None, :2]]), np.append(known_r, tr.radius_m))
 
         # Time-outs: in view (only the tracks just touched can have reached it) and
         # since last seen (every track, one vectorised test).

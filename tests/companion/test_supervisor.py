@@ -220,7 +220,7 @@ def first_step(obstacles, route=ROUTE, *, x=82.0, y=8.0, heading=math.pi / 2):
 
 
 def test_a_corridor_closed_only_by_uncertainty_is_planned_round_the_estimate_held_short():
-    # The CI failure of the real-time restart test: the rover at rest 7 m up the second
+    # The CI failure of the real-time restart test: the rover at rest 8 m up the second
     # leg, a post 27 m ahead seen at the edge of the sector by few rays (radius 1.6 m,
     # sigma 2.4 m). Grown by one sigma (obstacle_sigma_factor 1) and the body (1.25 m)
     # it spans x = 80 -+ (1.6 + 2.4 + 1.25) = 74.75 .. 85.25 m, over the shrunk corridor
